@@ -40,3 +40,12 @@ DEPTH_CAMERA = "depth_camera"
 # Geom groups: terrain is group 0 (the height scan sees only it), robot geoms group 1.
 TERRAIN_GEOM_GROUP = 0
 ROBOT_GEOM_GROUP = 1
+
+# Per-joint gain overrides. With Kp 60 everywhere the Z1 (≈33 kg, CoM ≈0.65 m) cannot hold
+# its standing pose passively: two ankles at 60 N·m/rad are below m·g·h ≈ 210 N·m/rad, so the
+# body topples like an inverted pendulum in about a second. The load-bearing sagittal joints
+# and the waist get Kp 200, Kd 4 (the standing test in tests/robot passes for 5 s); roll, yaw
+# and arm joints keep the paper's 60 / 2.
+_STIFF = ("hip_pitch", "knee", "ankle_pitch")
+KP_OVERRIDES = {f"{s}_{j}": 200.0 for s in ("left", "right") for j in _STIFF} | {w: 200.0 for w in WAIST_JOINTS}
+KD_OVERRIDES = {name: 4.0 for name in KP_OVERRIDES}

@@ -1,0 +1,223 @@
+"""One pydantic tree for the whole system: robot, terrain, sensors, commands, randomisation,
+rewards, gait, env timing and the learner. Presets (presets/*.yaml) override its defaults."""
+
+from __future__ import annotations
+
+import math
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from prior_common.config.learner import LearnerConfig
+from prior_common.gait.config import GaitConfig
+from prior_common.robot import constants as C
+from prior_common.terrain.config import TerrainConfig
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+Range = tuple[float, float]
+
+
+def _check_range(value: Range, name: str) -> Range:
+    lo, hi = value
+    if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
+        raise ValueError(f"{name} must be a finite (low, high) with low <= high, got {value}")
+    return value
+
+
+class RobotConfig(Strict):
+    kp: float = Field(C.KP_DEFAULT, gt=0, description="Default PD stiffness (N·m/rad).")
+    kd: float = Field(C.KD_DEFAULT, ge=0, description="Default PD damping (N·m·s/rad).")
+    kp_overrides: dict[str, float] = Field(default_factory=lambda: dict(C.KP_OVERRIDES),
+                                           description="Per-joint Kp (see robot/constants.py for why).")
+    kd_overrides: dict[str, float] = Field(default_factory=lambda: dict(C.KD_OVERRIDES), description="Per-joint Kd.")
+    action_scale: float = Field(0.25, gt=0, description="θ_target = θ_default + action_scale · a (rad).")
+    clip_actions: float = Field(10.0, gt=0, description="Actions are clipped to ±this before scaling.")
+
+    @field_validator("kp_overrides", "kd_overrides")
+    @classmethod
+    def _known_joints(cls, value: dict[str, float], info):
+        unknown = sorted(set(value) - set(C.JOINT_NAMES))
+        if unknown:
+            raise ValueError(f"{info.field_name}: unknown joint(s) {unknown}")
+        return value
+
+
+class DepthConfig(Strict):
+    enabled: bool = True
+    full_resolution: tuple[int, int] = Field((45, 80), description="(rows, cols) of the camera footprint.")
+    crop: tuple[int, int] = Field((36, 64), description="(rows, cols) of the centred window that is kept and cast.")
+    fovy_deg: float = Field(58.0, gt=0, lt=180, description="Vertical FOV of the full footprint.")
+    rate_hz: float = Field(30.0, gt=0, description="Depth refresh rate (camera rangefinder interval).")
+    delay_s: float = Field(0.0, ge=0, description="Sensor latency (rangefinder delay).")
+    near: float = Field(0.0, ge=0, description="Depth (m) mapped to 0.")
+    far: float = Field(3.0, gt=0, description="Depth (m) mapped to 1; misses read as far.")
+    bias: Range = Field((-0.04, 0.04), description="Per-episode depth bias U(low, high) (m).")
+    noise_std: float = Field(0.02, ge=0, description="Per-pixel Gaussian noise σ (m).")
+    hole_prob: float = Field(0.03, ge=0, le=1, description="Probability a pixel reads as a hole (far).")
+
+    @model_validator(mode="after")
+    def _crop_fits(self):
+        (fr, fc), (cr, cc) = self.full_resolution, self.crop
+        if cr > fr or cc > fc or min(cr, cc) < 1:
+            raise ValueError(f"depth.crop {self.crop} must fit inside depth.full_resolution {self.full_resolution}")
+        if self.far <= self.near:
+            raise ValueError("depth.far must be greater than depth.near")
+        return self
+
+
+class HeightScanConfig(Strict):
+    size: tuple[float, float] = Field((1.6, 1.0), description="(length along heading, width) of the grid (m).")
+    resolution: float = Field(0.1, gt=0, description="Grid spacing (m).")
+    offset: float = Field(0.5, description="Value is clip(base_z − offset − h, −1, 1).")
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (int(round(self.size[0] / self.resolution)) + 1, int(round(self.size[1] / self.resolution)) + 1)
+
+
+class NoiseConfig(Strict):
+    enabled: bool = True
+    ang_vel: float = 0.2
+    gravity: float = 0.05
+    joint_pos: float = 0.01
+    joint_vel: float = 1.5
+    height_scan: float = 0.0
+
+
+class SensorsConfig(Strict):
+    depth: DepthConfig = DepthConfig()
+    height_scan: HeightScanConfig = HeightScanConfig()
+    noise: NoiseConfig = NoiseConfig()
+
+
+class CommandConfig(Strict):
+    lin_vel_x: Range = Field((-0.5, 1.0), description="Forward command range (m/s).")
+    lin_vel_y: Range = Field((-0.3, 0.3), description="Lateral command range (m/s).")
+    ang_vel_z: Range = Field((-0.5, 0.5), description="Yaw-rate command range (rad/s).")
+    standing_fraction: float = Field(0.1, ge=0, le=1, description="Share of episodes commanded to stand still.")
+    resample_s: float = Field(10.0, gt=0, description="Commands are resampled every this many seconds.")
+    min_speed: float = Field(0.2, ge=0, description="Walking commands below this norm are set to zero (stand).")
+
+    _ranges = field_validator("lin_vel_x", "lin_vel_y", "ang_vel_z")(lambda v, info: _check_range(v, info.field_name))
+
+
+class RandomizationConfig(Strict):
+    enabled: bool = True
+    payload: Range = Field((-5.0, 5.0), description="Base payload (kg).")
+    link_mass: Range = Field((0.8, 1.2), description="Link mass factor.")
+    com_shift: Range = Field((-0.15, 0.15), description="Base CoM shift (m), per axis x/y; z a third of it.")
+    friction: Range = Field((0.2, 1.5), description="Friction coefficient (terrain and feet).")
+    kp_factor: Range = (0.9, 1.1)
+    kd_factor: Range = (0.9, 1.1)
+    armature: Range = Field((2e-3, 2e-2), description="Joint armature (kg·m²).")
+    init_xy: Range = Field((-0.5, 0.5), description="Initial base x/y offset (m).")
+    init_yaw: Range = Field((-math.pi, math.pi), description="Initial yaw (rad).")
+    init_lin_vel: Range = Field((-0.5, 0.5), description="Initial base linear velocity (m/s).")
+    init_ang_vel: Range = Field((-0.5, 0.5), description="Initial base angular velocity (rad/s).")
+    init_joint_scale: Range = Field((0.5, 1.5), description="Initial joint positions = default × U(range).")
+    push_interval_s: float = Field(0.0, ge=0, description="Random pushes every this many seconds (0: off).")
+    push_vel: float = Field(0.5, ge=0, description="Push: base velocity kick (m/s).")
+
+    @field_validator("payload", "link_mass", "com_shift", "friction", "kp_factor", "kd_factor", "armature",
+                     "init_xy", "init_yaw", "init_lin_vel", "init_ang_vel", "init_joint_scale")
+    @classmethod
+    def _ranges(cls, v, info):
+        return _check_range(v, f"randomization.{info.field_name}")
+
+
+class RewardTerm(Strict):
+    weight: float
+    params: dict[str, float] = Field(default_factory=dict)
+
+
+def default_reward_terms() -> dict[str, RewardTerm]:
+    """Task tracking, stability, smoothness, safety, the paper's landing-state terms (Table I)
+    and the gait-aware terms (Table III). Weights are per second (multiplied by dt)."""
+    T = RewardTerm
+    return {
+        # task tracking
+        "track_lin_vel_xy": T(weight=1.5, params={"sigma": 0.25}),
+        "track_ang_vel_z": T(weight=0.8, params={"sigma": 0.25}),
+        # stability
+        "lin_vel_z": T(weight=-1.0),
+        "ang_vel_xy": T(weight=-0.05),
+        "orientation": T(weight=-2.0),
+        "base_height": T(weight=-10.0, params={"target": 0.64}),
+        "termination": T(weight=-100.0),
+        # smoothness
+        "action_rate": T(weight=-0.01),
+        "joint_acc": T(weight=-2.5e-7),
+        "joint_torque": T(weight=-1e-5),
+        # safety
+        "joint_limits": T(weight=-2.0),
+        "feet_distance": T(weight=-1.0, params={"min": 0.12}),
+        # landing state (Table I)
+        "feet_air_time": T(weight=1.25, params={"threshold": 0.3}),
+        "feet_slide": T(weight=-0.10),
+        "double_air": T(weight=-1.00),
+        "swing_height": T(weight=-20.0, params={"target": 0.08}),
+        "stumble": T(weight=-30.0),
+        "foot_edge": T(weight=-2.00, params={"margin": 0.06}),
+        # gait-aware (Table III), r = exp(-λ e) with λ from gait.lambdas
+        "gait_pos": T(weight=0.10),
+        "gait_vel": T(weight=0.05),
+        "gait_delta": T(weight=0.05),
+        "gait_ankle": T(weight=0.05),
+        "gait_contact": T(weight=0.10),
+    }
+
+
+LANDING_TERMS = ("feet_air_time", "feet_slide", "double_air", "swing_height", "stumble", "foot_edge")
+GAIT_TERMS = ("gait_pos", "gait_vel", "gait_delta", "gait_ankle", "gait_contact")
+
+
+class RewardsConfig(Strict):
+    terms: dict[str, RewardTerm] = Field(default_factory=default_reward_terms)
+    only_positive: bool = Field(False, description="Clip the summed reward at 0 (legged_gym option).")
+
+    @field_validator("terms")
+    @classmethod
+    def _known_terms(cls, value):
+        from prior_common.env.rewards import REWARD_FUNCTIONS
+
+        unknown = sorted(set(value) - set(REWARD_FUNCTIONS))
+        if unknown:
+            raise ValueError(f"rewards.terms: unknown term(s) {unknown}; known: {sorted(REWARD_FUNCTIONS)}")
+        return value
+
+
+class TerminationConfig(Strict):
+    max_tilt_rad: float = Field(1.0, gt=0, description="Fail when the base tilts more than this.")
+    min_base_height: float = Field(0.30, description="Fail when the base is this low above the terrain under it.")
+    base_contact: bool = Field(True, description="Fail on pelvis or torso contact with the terrain.")
+
+
+class EnvConfig(Strict):
+    num_envs: int = Field(64, ge=1)
+    num_threads: int = Field(0, ge=0, description="Batch thread-pool size (0: all CPUs).")
+    physics_dt: float = Field(0.005, gt=0, description="Physics step (s): 200 Hz.")
+    decimation: int = Field(4, ge=1, description="Physics steps per control step: 50 Hz control.")
+    episode_s: float = Field(20.0, gt=0, description="Time-out (s); flagged apart from failures.")
+    curriculum: bool = True
+    termination: TerminationConfig = TerminationConfig()
+
+    @property
+    def control_dt(self) -> float:
+        return self.physics_dt * self.decimation
+
+
+class PriorConfig(Strict):
+    name: str = "default"
+    seed: int = 0
+    robot: RobotConfig = RobotConfig()
+    terrain: TerrainConfig = TerrainConfig()
+    sensors: SensorsConfig = SensorsConfig()
+    commands: CommandConfig = CommandConfig()
+    randomization: RandomizationConfig = RandomizationConfig()
+    rewards: RewardsConfig = RewardsConfig()
+    gait: GaitConfig = GaitConfig()
+    env: EnvConfig = EnvConfig()
+    learner: LearnerConfig = LearnerConfig()

@@ -1,0 +1,396 @@
+"""LocomotionEnv: N Z1 envs on one mujoco.batch.Batch, each on its own terrain tile.
+
+The hot path has no Python loop over envs: physics and depth run in C on the batch's thread
+pool (`Batch.step(nstep=decimation)`, the depth rangefinder at 30 Hz inside it), the height
+scan and the terrain under the feet are one `Batch.ray` call on the same pool, and
+observations, rewards and terminations are numpy over (N, …) arrays. Done envs are reset in
+place; the observation returned for them is the first of their new episode.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import mujoco
+from mujoco import batch as mjbatch
+
+from prior_common.config.schema import PriorConfig
+from prior_common.env import observations as O
+from prior_common.env.commands import sample_commands
+from prior_common.env.randomization import DomainRandomizer
+from prior_common.env.rewards import StepState, compute_rewards
+from prior_common.env.scene import PARKED_HALF, PARKED_Z, build_scene
+from prior_common.gait.generator import GaitGenerator
+from prior_common.robot import constants as C
+from prior_common.robot.z1 import STANDING_BASE_HEIGHT
+from prior_common.terrain.curriculum import TerrainCurriculum
+from prior_common.terrain.geometry import distance_to_edges
+from prior_common.terrain.grid import TerrainGrid
+
+RAY_TOP = 5.0  # height-scan rays start this far above the base, pointing down
+TERMINATION_REASONS = ("base_contact", "tilt", "low_base", "diverged")
+
+
+class LocomotionEnv:
+    def __init__(self, cfg: PriorConfig, num_envs: int | None = None, num_threads: int | None = None,
+                 seed: int | None = None, full_footprint: bool = False):
+        self.cfg = cfg
+        self.num_envs = n = int(num_envs or cfg.env.num_envs)
+        self.seed = cfg.seed if seed is None else int(seed)
+        self.rng = np.random.default_rng(self.seed)
+        self.dt = cfg.env.control_dt
+        self.max_episode_length = int(round(cfg.env.episode_s / self.dt))
+        self.spec, self.model, self.idx = build_scene(cfg, full_footprint)
+        threads = cfg.env.num_threads if num_threads is None else num_threads
+        self.batch = mjbatch.Batch(self.model, n, threads)
+        b = self.batch
+        # Bind derived fields before the first call, or they read zeros until the next one.
+        self.qpos, self.qvel, self.ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
+        self.sensordata, self.xpos = b.bind("sensordata"), b.bind("xpos")
+        self.actuator_force = b.bind("actuator_force")
+        self.geom_pos, self.geom_size = b.expand("geom_pos"), b.expand("geom_size")
+        self.geom_rbound, self.geom_aabb = b.expand("geom_rbound"), b.expand("geom_aabb")
+
+        self.grid = TerrainGrid(cfg.terrain)
+        self.curriculum = TerrainCurriculum(cfg.terrain, self.grid, n, self.rng)
+        self.randomizer = DomainRandomizer(cfg.randomization, b, self.model, self.idx, self.rng)
+        self.gait = GaitGenerator(None, cfg.gait, n, self.dt)
+        self.terms = {k: t for k, t in cfg.rewards.terms.items() if t.weight != 0.0}
+
+        m = self.model
+        self.default_q = np.array(C.DEFAULT_JOINT_POS)
+        self.default_leg_q = self.default_q[: C.NUM_ACTIONS]
+        jr = m.jnt_range[[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in C.JOINT_NAMES]]
+        self.q_limits_all = jr
+        mid, half = jr[:12].mean(1), (jr[:12, 1] - jr[:12, 0]) / 2
+        self.q_limits = np.stack([mid - 0.95 * half, mid + 0.95 * half], axis=1)
+        self.noise_scale = O.proprio_noise_scale(cfg.sensors.noise)
+        hs = cfg.sensors.height_scan
+        self.scan_shape = hs.shape
+        self.scan_points = O.height_scan_points(self.scan_shape, hs.resolution)
+        self.terrain_group = np.zeros(6, dtype=np.uint8)
+        self.terrain_group[C.TERRAIN_GEOM_GROUP] = 1
+        self.sole_offset = np.array([0.03, 0.0, -0.05])  # ankle-roll body frame → sole centre
+
+        # per-env buffers
+        self.actions = np.zeros((n, 12))
+        self.prev_actions = np.zeros((n, 12))
+        self.commands = np.zeros((n, 3))
+        self.episode_length = np.zeros(n, dtype=np.int64)
+        self.episode_return = np.zeros(n)
+        self.start_xy = np.zeros((n, 2))
+        self.air_time = np.zeros((n, 2))
+        self.was_contact = np.ones((n, 2), dtype=bool)
+        self.prev_foot_pos = np.zeros((n, 2, 3))
+        self.prev_qd = np.zeros((n, 12))
+        self.prev_q = np.zeros((n, 12))
+        self.depth_bias = np.zeros(n)
+        self.box_pos = np.zeros((n, cfg.terrain.max_boxes, 3))
+        self.box_size = np.zeros((n, cfg.terrain.max_boxes, 3))
+        self.edges = np.zeros((n, self.grid.max_edges, 4))
+        self.tile = np.zeros((n, 2), dtype=np.int64)
+        self.diverged = np.zeros(n, dtype=bool)
+        self.total_steps = 0
+        self._obs: dict[str, np.ndarray] = {}
+        self._first_reset = True
+
+    # ---- public API -----------------------------------------------------------------------
+
+    @property
+    def observation_spec(self) -> dict[str, tuple[tuple[int, ...], str]]:
+        spec = {
+            "proprio": ((O.PROPRIO_DIM,), "float32"), "proprio_clean": ((O.PROPRIO_DIM,), "float32"),
+            "phase": ((1,), "float32"), "height_scan": ((int(np.prod(self.scan_shape)),), "float32"),
+            "base_lin_vel": ((3,), "float32"), "privileged": ((8,), "float32"),
+        }
+        if self.cfg.sensors.depth.enabled:
+            spec["depth"] = (tuple(self.cfg.sensors.depth.crop), "float32")
+        return spec
+
+    def reset(self) -> dict[str, np.ndarray]:
+        self.reset_ids(np.arange(self.num_envs))
+        self._first_reset = False
+        self._obs = self._observe()
+        return self._obs
+
+    def get_observations(self) -> dict[str, np.ndarray]:
+        return self._obs
+
+    def reset_ids(self, ids: np.ndarray) -> None:
+        ids = np.asarray(ids, dtype=np.int64)
+        if ids.size == 0:
+            return
+        if not self._first_reset and self.cfg.env.curriculum:
+            walked = np.linalg.norm(self.qpos[ids, :2] - self.start_xy[ids], axis=1)
+            commanded = np.linalg.norm(self.commands[ids, :2], axis=1) * self.episode_length[ids] * self.dt
+            self.curriculum.update(ids, walked, commanded)
+        self._place_terrain(ids)
+        self.randomizer.apply(ids, self.batch)
+        b = self.batch
+        b.reset(ids, keyframe=0, stage=mujoco.mjtStage.mjSTAGE_NONE)
+        rows, cols = self.tile[ids, 0], self.tile[ids, 1]
+        pos, quat, q, lin, ang = self.randomizer.initial_state(
+            ids, self.default_q, self.grid.spawn_z[rows, cols], np.full(ids.size, STANDING_BASE_HEIGHT + 0.02),
+            self.q_limits_all)
+        qpos = self.qpos[ids]
+        qpos[:, :3], qpos[:, 3:7] = pos, quat
+        qpos[:, self.idx.joint_qpos_adr] = q
+        self.qpos[ids] = qpos
+        qvel = np.zeros((ids.size, self.model.nv))
+        qvel[:, :3], qvel[:, 3:6] = lin, ang
+        self.qvel[ids] = qvel
+        ctrl = self.ctrl[ids]
+        ctrl[:] = self.default_q
+        self.ctrl[ids] = ctrl
+        b.forward(ids)
+
+        self.commands[ids] = sample_commands(self.cfg.commands, ids.size, self.rng)
+        self.gait.reset(ids, phase=0.0, commands=self.commands[ids])
+        self.actions[ids] = 0.0
+        self.prev_actions[ids] = 0.0
+        self.episode_length[ids] = 0
+        self.episode_return[ids] = 0.0
+        self.start_xy[ids] = pos[:, :2]
+        self.air_time[ids] = 0.0
+        self.was_contact[ids] = True
+        self.prev_qd[ids] = 0.0
+        self.prev_q[ids] = q[:, :12]
+        self.diverged[ids] = False
+        d = self.cfg.sensors.depth
+        self.depth_bias[ids] = self.rng.uniform(d.bias[0], d.bias[1], ids.size) if self.cfg.randomization.enabled else 0.0
+        self.prev_foot_pos[ids] = self._foot_positions()[ids]
+
+    def step(self, actions: np.ndarray):
+        cfg, n = self.cfg, self.num_envs
+        actions = np.asarray(actions, dtype=np.float64).reshape(n, 12)
+        bad = ~np.all(np.isfinite(actions), axis=1)
+        actions = np.where(bad[:, None], 0.0, np.clip(actions, -cfg.robot.clip_actions, cfg.robot.clip_actions))
+        self.prev_actions[:] = self.actions
+        self.actions[:] = actions
+        ctrl = np.broadcast_to(self.default_q, (n, C.NUM_JOINTS)).copy()
+        ctrl[:, :12] += cfg.robot.action_scale * actions
+        self.ctrl[:] = ctrl
+        try:
+            self.batch.step(nstep=cfg.env.decimation)
+        except mjbatch.SimulationError as err:  # those sims kept their pre-call state
+            self.diverged[np.asarray(err.ids, dtype=np.int64)] = True
+        self.total_steps += 1
+        self.episode_length += 1
+
+        self._resample_commands()
+        self.gait.step(self.commands)
+        state, failed, reasons, timed_out = self._evaluate()
+        reward, parts = compute_rewards(state, self.terms, cfg.rewards.only_positive)
+        self.episode_return += reward
+        self.prev_foot_pos[:] = state.foot_pos
+        self.prev_qd[:] = state.qd
+        self.prev_q[:] = state.q
+
+        done = failed | timed_out
+        done_ids = np.flatnonzero(done)
+        log = self._log(parts, reasons, failed, done_ids)
+        if done_ids.size:
+            self.reset_ids(done_ids)
+        self._obs = self._observe()
+        info = {"log": log, "time_outs": timed_out & ~failed, "episode_return_done": self.episode_return[done_ids]}
+        return self._obs, reward.astype(np.float32), failed, timed_out & ~failed, info
+
+    # ---- terrain ------------------------------------------------------------------------------
+
+    def _place_terrain(self, ids: np.ndarray) -> None:
+        rows, cols = self.curriculum.levels[ids], self.curriculum.cols[ids]
+        self.tile[ids, 0], self.tile[ids, 1] = rows, cols
+        pos, size = self.grid.box_pos[rows, cols].copy(), self.grid.box_size[rows, cols].copy()
+        self.box_pos[ids], self.box_size[ids] = pos, size
+        self.edges[ids] = self.grid.edge_table[rows, cols]
+        unused = size[..., 2] <= 0
+        pos[unused] = (0.0, 0.0, PARKED_Z)
+        size[unused] = PARKED_HALF
+        g = self.idx.box_geoms
+        self.geom_pos[ids[:, None], g] = pos
+        self.geom_size[ids[:, None], g] = size
+        self.geom_rbound[ids[:, None], g] = np.linalg.norm(size, axis=-1)
+        aabb = np.zeros(size.shape[:-1] + (6,))
+        aabb[..., 3:] = size
+        self.geom_aabb[ids[:, None], g] = aabb
+
+    def terrain_description(self) -> dict:
+        d = self.grid.description()
+        d["env_tiles"] = self.tile.astype(np.int32)
+        return d
+
+    # ---- sensing ------------------------------------------------------------------------------
+
+    def _foot_positions(self) -> np.ndarray:
+        xp = self.xpos[:, self.idx.foot_bodies]  # (N, 2, 3) ankle-roll body origins
+        return xp + np.array([0.0, 0.0, -0.05])
+
+    def _rays(self, ids=None):
+        """Terrain height under the base, the two feet and the height-scan grid: one Batch.ray call."""
+        qpos = self.qpos if ids is None else self.qpos[ids]
+        n = qpos.shape[0]
+        base = qpos[:, :3]
+        yaw = O.yaw_of(qpos[:, 3:7])
+        c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+        px, py = self.scan_points[:, 0][None], self.scan_points[:, 1][None]
+        scan_xy = np.stack([base[:, :1] + c * px - s * py, base[:, 1:2] + s * px + c * py], axis=-1)
+        feet = self._foot_positions() if ids is None else self._foot_positions()[ids]
+        xy = np.concatenate([base[:, None, :2], feet[:, :, :2], scan_xy], axis=1)  # (n, 3+P, 2)
+        top = base[:, 2:3] + RAY_TOP
+        pnt = np.concatenate([xy, np.broadcast_to(top[:, :, None], xy.shape[:2] + (1,))], axis=-1)
+        vec = np.broadcast_to(np.array([0.0, 0.0, -1.0]), pnt.shape)
+        dist, _ = self.batch.ray(np.ascontiguousarray(pnt), np.ascontiguousarray(vec), geomgroup=self.terrain_group,
+                                 ids=ids)
+        h = np.where(dist < 0, -10.0, top - dist)  # a miss (nothing below) reads deep
+        return h[:, 0], h[:, 1:3], h[:, 3:]
+
+    def _depth(self, ids=None) -> np.ndarray | None:
+        d = self.cfg.sensors.depth
+        if not d.enabled:
+            return None
+        rows, cols = d.crop
+        sd = self.sensordata if ids is None else self.sensordata[ids]
+        raw = sd[:, self.idx.depth_adr:self.idx.depth_adr + rows * cols].reshape(-1, rows, cols)
+        depth = O.normalise_depth(raw, d.near, d.far)
+        if self.cfg.randomization.enabled:
+            bias = self.depth_bias if ids is None else self.depth_bias[ids]
+            depth = O.depth_noise(depth, bias, d.noise_std, d.hole_prob, d.near, d.far, self.rng)
+        return depth
+
+    def full_depth(self) -> np.ndarray:
+        """Noise-free 45×80 footprint (normalised), only on an env built with full_footprint=True."""
+        d = self.cfg.sensors.depth
+        rows, cols = d.full_resolution
+        raw = self.sensordata[:, self.idx.full_depth_adr:self.idx.full_depth_adr + rows * cols].reshape(-1, rows, cols)
+        return O.normalise_depth(raw, d.near, d.far)
+
+    def raw_depth(self) -> np.ndarray:
+        """Rangefinder depth (m, −1 on a miss) of the kept window, before normalisation and noise."""
+        rows, cols = self.cfg.sensors.depth.crop
+        return self.sensordata[:, self.idx.depth_adr:self.idx.depth_adr + rows * cols].reshape(-1, rows, cols).copy()
+
+    def _kinematics(self):
+        qpos, qvel = self.qpos, self.qvel
+        quat = qpos[:, 3:7]
+        lin = O.quat_rotate_inverse(quat, qvel[:, :3])  # free joint: world linear velocity
+        ang = qvel[:, 3:6].copy()  # free joint: body-frame angular velocity
+        gravity = O.quat_rotate_inverse(quat, np.broadcast_to([0.0, 0.0, -1.0], (quat.shape[0], 3)))
+        q = qpos[:, self.idx.leg_qpos_adr]
+        qd = qvel[:, self.idx.leg_dof_adr]
+        return quat, lin, ang, gravity, q, qd
+
+    def _observe(self) -> dict[str, np.ndarray]:
+        quat, lin, ang, gravity, q, qd = self._kinematics()
+        base_h, _, scan_h = self._rays()
+        clean = O.proprio(ang, gravity, self.commands, q - self.default_leg_q, qd, self.actions)
+        noisy = clean
+        if self.cfg.sensors.noise.enabled:
+            noisy = clean + self.rng.uniform(-1, 1, clean.shape).astype(np.float32) * self.noise_scale
+        scan = np.clip(self.qpos[:, 2:3] - self.cfg.sensors.height_scan.offset - scan_h, -1.0, 1.0)
+        contact = self._foot_contact()[0]
+        privileged = np.concatenate([
+            contact.astype(np.float64), np.linalg.norm(self._foot_contact()[1], axis=2) / 400.0,
+            self.randomizer.sampled_friction[:, None], (self.qpos[:, 2] - base_h)[:, None],
+            self.randomizer.sampled_payload[:, None] / 5.0, self.gait.stance_ratio[:, None]], axis=1)
+        obs = {
+            "proprio": noisy.astype(np.float32), "proprio_clean": clean,
+            "phase": self.gait.phase[:, None].astype(np.float32),
+            "height_scan": scan.astype(np.float32), "base_lin_vel": lin.astype(np.float32),
+            "privileged": privileged.astype(np.float32),
+        }
+        depth = self._depth()
+        if depth is not None:
+            obs["depth"] = depth
+        return obs
+
+    def _foot_contact(self):
+        adr = self.idx.foot_contact_adr
+        sd = self.sensordata
+        found = np.stack([sd[:, a] for a in adr], axis=1) > 0
+        force = np.stack([sd[:, a + 1:a + 4] for a in adr], axis=1)
+        return found, force
+
+    # ---- dynamics bookkeeping --------------------------------------------------------------------
+
+    def _resample_commands(self) -> None:
+        every = int(round(self.cfg.commands.resample_s / self.dt))
+        ids = np.flatnonzero(self.episode_length % every == 0)
+        if ids.size:
+            self.commands[ids] = sample_commands(self.cfg.commands, ids.size, self.rng)
+
+    def _evaluate(self):
+        cfg = self.cfg
+        quat, lin, ang, gravity, q, qd = self._kinematics()
+        base_h, feet_h, _ = self._rays()
+        feet = self._foot_positions()
+        contact, force = self._foot_contact()
+        self.air_time += self.dt
+        first = contact & ~self.was_contact
+        air_at_touchdown = np.where(first, self.air_time, 0.0)
+        self.air_time[contact] = 0.0
+        self.was_contact[:] = contact
+        edge = distance_to_edges(self.edges, feet[:, :, :2])
+
+        t = cfg.env.termination
+        sd = self.sensordata
+        base_contact = np.zeros(self.num_envs, dtype=bool)
+        if t.base_contact:
+            base_contact = np.any(sd[:, self.idx.base_contact_adr] > 0, axis=1)
+        tilt = gravity[:, 2] > -np.cos(t.max_tilt_rad)
+        height = self.qpos[:, 2] - base_h
+        low = height < t.min_base_height
+        finite = np.all(np.isfinite(self.qpos), axis=1) & np.all(np.isfinite(self.qvel), axis=1)
+        diverged = self.diverged | ~finite | np.any(np.abs(self.qvel) > 1e3, axis=1)
+        failed = base_contact | tilt | low | diverged
+        timed_out = self.episode_length >= self.max_episode_length
+        reasons = {"base_contact": base_contact, "tilt": tilt, "low_base": low, "diverged": diverged}
+
+        lam = cfg.gait.reward_lambdas
+        state = StepState(
+            dt=self.dt, commands=self.commands, base_lin_vel=lin, base_ang_vel=ang, projected_gravity=gravity,
+            base_height=np.nan_to_num(height), q=np.nan_to_num(q), qd=np.nan_to_num(qd), qd_prev=self.prev_qd,
+            dq=np.nan_to_num(q - self.prev_q), q_limits=self.q_limits,
+            torques=self.actuator_force[:, :12], action=self.actions, prev_action=self.prev_actions,
+            foot_pos=feet, foot_vel=(feet - self.prev_foot_pos) / self.dt, foot_height=feet[:, :, 2] - feet_h,
+            foot_contact=contact, foot_force=force, first_contact=first, air_time_at_touchdown=air_at_touchdown,
+            foot_edge_distance=edge, failed=failed, theta_d=self.gait.theta_d, dtheta_d=self.gait.dtheta_d,
+            contact_ref=self.gait.contact_ref, standing=self.gait.standing, ankle_idx=self.gait.ankle_indices,
+            lambdas={"pos": lam.pos, "vel": lam.vel, "delta": lam.delta, "ankle": lam.ankle, "contact": lam.contact},
+        )
+        if np.any(diverged):  # keep NaNs out of rewards; those envs are reset right after
+            for name in ("base_lin_vel", "base_ang_vel", "projected_gravity", "foot_vel", "foot_height"):
+                setattr(state, name, np.nan_to_num(getattr(state, name), posinf=0.0, neginf=0.0))
+        return state, failed, reasons, timed_out
+
+    def _log(self, parts, reasons, failed, done_ids) -> dict[str, float]:
+        log = {f"reward/{k}": float(v.mean()) for k, v in parts.items()}
+        log["terrain/level"] = self.curriculum.mean_level()
+        for kind, level in self.curriculum.mean_level_per_type().items():
+            log[f"terrain/level/{kind}"] = level
+        if done_ids.size:
+            log["episode/length"] = float(self.episode_length[done_ids].mean() * self.dt)
+            log["episode/return"] = float(self.episode_return[done_ids].mean())
+            for name, mask in reasons.items():
+                log[f"termination/{name}"] = float(mask[done_ids].mean())
+        log["commands/speed"] = float(np.linalg.norm(self.commands[:, :2], axis=1).mean())
+        log["tracking/lin_vel_error"] = float(np.linalg.norm(
+            O.quat_rotate_inverse(self.qpos[:, 3:7], self.qvel[:, :3])[:, :2] - self.commands[:, :2], axis=1).mean())
+        return log
+
+    # ---- viewer ---------------------------------------------------------------------------------
+
+    def episode_frame(self, env_ids: np.ndarray, selected: int = 0) -> dict:
+        env_ids = np.asarray(env_ids, dtype=np.int64)
+        obs = self._obs
+        frame = {
+            "env_ids": env_ids.astype(np.int32), "qpos": self.qpos[env_ids].astype(np.float32),
+            "tile": self.tile[env_ids].astype(np.int32), "command": self.commands[env_ids].astype(np.float32),
+            "base_lin_vel": obs["base_lin_vel"][env_ids] if obs else np.zeros((env_ids.size, 3), np.float32),
+            "phase": self.gait.phase[env_ids].astype(np.float32),
+            "episode_return": self.episode_return[env_ids].astype(np.float32),
+            "selected": int(selected),
+        }
+        if obs:
+            frame["height_scan"] = obs["height_scan"][selected].reshape(self.scan_shape)
+            if "depth" in obs:
+                frame["depth"] = obs["depth"][selected]
+        return frame

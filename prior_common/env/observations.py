@@ -1,0 +1,70 @@
+"""Observation terms: pure functions over batched arrays, and their fixed scales."""
+
+from __future__ import annotations
+
+import numpy as np
+
+# Scales keep every proprio entry O(1) for the networks (legged_gym's choices).
+ANG_VEL_SCALE = 0.25
+JOINT_VEL_SCALE = 0.05
+COMMAND_SCALE = np.array([2.0, 2.0, 0.25])
+PROPRIO_DIM = 45
+PROPRIO_LAYOUT = (("ang_vel", 3), ("projected_gravity", 3), ("command", 3), ("joint_pos", 12),
+                  ("joint_vel", 12), ("prev_action", 12))
+
+
+def quat_rotate_inverse(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate world vectors v (N, 3) into the frames of quaternions q (N, 4), wxyz."""
+    w, u = q[:, :1], q[:, 1:]
+    t = 2.0 * np.cross(u, v)
+    return v - w * t + np.cross(u, t)
+
+
+def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    w, u = q[:, :1], q[:, 1:]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def yaw_of(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = q.T
+    return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def proprio(ang_vel, gravity, commands, q_rel, qd, prev_action) -> np.ndarray:
+    """o_t (N, 45): base ang vel, projected gravity, command, leg q − q_default, leg q̇, a_{t−1}."""
+    return np.concatenate([ang_vel * ANG_VEL_SCALE, gravity, commands * COMMAND_SCALE, q_rel,
+                           qd * JOINT_VEL_SCALE, prev_action], axis=1).astype(np.float32)
+
+
+def proprio_noise_scale(noise) -> np.ndarray:
+    """Per-entry uniform noise amplitude of o_t, in the scaled units of proprio()."""
+    return np.concatenate([
+        np.full(3, noise.ang_vel * ANG_VEL_SCALE), np.full(3, noise.gravity), np.zeros(3),
+        np.full(12, noise.joint_pos), np.full(12, noise.joint_vel * JOINT_VEL_SCALE), np.zeros(12),
+    ]).astype(np.float32)
+
+
+def height_scan_points(shape: tuple[int, int], resolution: float) -> np.ndarray:
+    """Grid (P, 2) in the yaw frame, x forward (rows), y left (cols), centred on the base."""
+    nx, ny = shape
+    xs = (np.arange(nx) - (nx - 1) / 2) * resolution
+    ys = (np.arange(ny) - (ny - 1) / 2) * resolution
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    return np.stack([gx.ravel(), gy.ravel()], axis=1)
+
+
+def normalise_depth(raw: np.ndarray, near: float, far: float) -> np.ndarray:
+    """Rangefinder depth (−1 on a miss) to [0, 1]: 0 at `near`, 1 at `far` or beyond or a miss."""
+    d = np.where(raw < 0, far, raw)
+    return np.clip((d - near) / (far - near), 0.0, 1.0).astype(np.float32)
+
+
+def depth_noise(depth: np.ndarray, bias: np.ndarray, std: float, hole_prob: float, near: float, far: float,
+                rng: np.random.Generator) -> np.ndarray:
+    """Paper Table II: per-episode bias (N,), Gaussian σ, holes (read as far), on normalised depth."""
+    scale = far - near
+    noisy = depth + (bias[:, None, None] + rng.normal(0.0, std, depth.shape)) / scale
+    if hole_prob > 0:
+        noisy = np.where(rng.random(depth.shape) < hole_prob, 1.0, noisy)
+    return np.clip(noisy, 0.0, 1.0).astype(np.float32)

@@ -1,0 +1,233 @@
+"""Reward terms: small pure functions of the batched step state, (N,) each.
+
+Each term is registered by name; the config gives its weight and params
+(PriorConfig.rewards.terms). The env computes Σ_i w_i · r_i(state) · dt and logs every
+weighted term. A weight of 0 (or leaving a term out) switches it off: the paper's ablations
+"w/o reference gait" and "w/o landing state reward" are presets that drop those terms.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+
+@dataclass
+class StepState:
+    """What the reward and termination functions see after a control step (numpy, N envs)."""
+
+    dt: float
+    commands: np.ndarray  # (N, 3) vx, vy, wz
+    base_lin_vel: np.ndarray  # (N, 3) base frame
+    base_ang_vel: np.ndarray  # (N, 3) base frame
+    projected_gravity: np.ndarray  # (N, 3)
+    base_height: np.ndarray  # (N,) above the terrain under the base
+    q: np.ndarray  # (N, 12) leg joint positions
+    qd: np.ndarray  # (N, 12)
+    qd_prev: np.ndarray  # (N, 12)
+    dq: np.ndarray  # (N, 12) q − q of the previous control step
+    q_limits: np.ndarray  # (12, 2) soft limits
+    torques: np.ndarray  # (N, 12)
+    action: np.ndarray  # (N, 12)
+    prev_action: np.ndarray  # (N, 12)
+    foot_pos: np.ndarray  # (N, 2, 3)
+    foot_vel: np.ndarray  # (N, 2, 3)
+    foot_height: np.ndarray  # (N, 2) sole above the terrain under it
+    foot_contact: np.ndarray  # (N, 2) bool
+    foot_force: np.ndarray  # (N, 2, 3) world frame
+    first_contact: np.ndarray  # (N, 2) bool: touched down this step
+    air_time_at_touchdown: np.ndarray  # (N, 2) s, the swing that just ended (0 where no touchdown)
+    foot_edge_distance: np.ndarray  # (N, 2) m to the nearest terrain edge (inf: none)
+    failed: np.ndarray  # (N,) bool, terminated by a failure (not a time-out)
+    # gait reference (prior_common.gait.GaitGenerator)
+    theta_d: np.ndarray  # (N, 12)
+    dtheta_d: np.ndarray  # (N, 12)
+    contact_ref: np.ndarray  # (N, 2)
+    standing: np.ndarray  # (N,) bool
+    ankle_idx: np.ndarray = field(default_factory=lambda: np.array([4, 10]))
+    lambdas: dict[str, float] = field(default_factory=dict)
+
+
+RewardFn = Callable[[StepState, dict], np.ndarray]
+REWARD_FUNCTIONS: dict[str, RewardFn] = {}
+
+
+def reward(fn: RewardFn) -> RewardFn:
+    REWARD_FUNCTIONS[fn.__name__] = fn
+    return fn
+
+
+def _moving(s: StepState) -> np.ndarray:
+    return np.linalg.norm(s.commands, axis=1) > 0.05
+
+
+# ---- task tracking ------------------------------------------------------------------------
+
+@reward
+def track_lin_vel_xy(s, p):
+    err = np.sum((s.commands[:, :2] - s.base_lin_vel[:, :2]) ** 2, axis=1)
+    return np.exp(-err / p.get("sigma", 0.25))
+
+
+@reward
+def track_ang_vel_z(s, p):
+    err = (s.commands[:, 2] - s.base_ang_vel[:, 2]) ** 2
+    return np.exp(-err / p.get("sigma", 0.25))
+
+
+# ---- stability ----------------------------------------------------------------------------
+
+@reward
+def lin_vel_z(s, p):
+    return s.base_lin_vel[:, 2] ** 2
+
+
+@reward
+def ang_vel_xy(s, p):
+    return np.sum(s.base_ang_vel[:, :2] ** 2, axis=1)
+
+
+@reward
+def orientation(s, p):
+    return np.sum(s.projected_gravity[:, :2] ** 2, axis=1)
+
+
+@reward
+def base_height(s, p):
+    return (s.base_height - p.get("target", 0.64)) ** 2
+
+
+@reward
+def termination(s, p):
+    return s.failed.astype(np.float64)
+
+
+@reward
+def alive(s, p):
+    return np.ones_like(s.base_height)
+
+
+# ---- smoothness ---------------------------------------------------------------------------
+
+@reward
+def action_rate(s, p):
+    return np.sum((s.action - s.prev_action) ** 2, axis=1)
+
+
+@reward
+def joint_acc(s, p):
+    return np.sum(((s.qd - s.qd_prev) / s.dt) ** 2, axis=1)
+
+
+@reward
+def joint_torque(s, p):
+    return np.sum(s.torques**2, axis=1)
+
+
+# ---- safety -------------------------------------------------------------------------------
+
+@reward
+def joint_limits(s, p):
+    lo, hi = s.q_limits[:, 0], s.q_limits[:, 1]
+    return np.sum(np.clip(lo - s.q, 0, None) + np.clip(s.q - hi, 0, None), axis=1)
+
+
+@reward
+def feet_distance(s, p):
+    d = np.linalg.norm(s.foot_pos[:, 0, :2] - s.foot_pos[:, 1, :2], axis=1)
+    return np.clip(p.get("min", 0.12) - d, 0, None)
+
+
+# ---- landing state (paper Table I) ----------------------------------------------------------
+
+@reward
+def feet_air_time(s, p):
+    """r_air: swings longer than `threshold` are rewarded at touchdown (gait rhythm); 0 standing."""
+    r = np.sum((s.air_time_at_touchdown - p.get("threshold", 0.3)) * s.first_contact, axis=1)
+    return np.minimum(r, p.get("max", 0.4)) * _moving(s)
+
+
+@reward
+def feet_slide(s, p):
+    """r_slide: horizontal speed of feet in contact."""
+    speed = np.linalg.norm(s.foot_vel[:, :, :2], axis=2)
+    return np.sum(speed * s.foot_contact, axis=1)
+
+
+@reward
+def double_air(s, p):
+    """r_dbl-air: both feet off the ground at once (hopping instead of walking)."""
+    return np.all(~s.foot_contact, axis=1).astype(np.float64)
+
+
+@reward
+def swing_height(s, p):
+    """r_swing: squared error of the swing foot's clearance to `target` while moving."""
+    err = (s.foot_height - p.get("target", 0.08)) ** 2
+    return np.sum(err * ~s.foot_contact, axis=1) * _moving(s)
+
+
+@reward
+def stumble(s, p):
+    """r_stumble: a foot pushed sideways harder than `ratio` × its vertical load (hit a riser)."""
+    horizontal = np.linalg.norm(s.foot_force[:, :, :2], axis=2)
+    vertical = np.abs(s.foot_force[:, :, 2])
+    return np.any(horizontal > p.get("ratio", 2.0) * vertical + 1e-6, axis=1).astype(np.float64)
+
+
+@reward
+def foot_edge(s, p):
+    """r_edge (left + right): feet in contact within `margin` of a terrain edge (step nosing, gap rim)."""
+    near = s.foot_edge_distance < p.get("margin", 0.06)
+    return np.sum(near & s.foot_contact, axis=1).astype(np.float64)
+
+
+# ---- gait-aware (paper Table III): r = exp(−λ e) ---------------------------------------------
+
+@reward
+def gait_pos(s, p):
+    e = np.sum((s.q - s.theta_d) ** 2, axis=1)
+    return np.exp(-s.lambdas.get("pos", 5.0) * e)
+
+
+@reward
+def gait_vel(s, p):
+    actual = np.concatenate([s.base_lin_vel[:, :2], s.base_ang_vel[:, 2:3]], axis=1)
+    e = np.sum((actual - s.commands) ** 2, axis=1)
+    return np.exp(-s.lambdas.get("vel", 4.0) * e)
+
+
+@reward
+def gait_delta(s, p):
+    e = np.sum(np.abs(s.dq - s.dtheta_d), axis=1)
+    return np.exp(-s.lambdas.get("delta", 5.0) * e)
+
+
+@reward
+def gait_ankle(s, p):
+    i = s.ankle_idx
+    e = np.sum((s.q[:, i] - s.theta_d[:, i]) ** 2, axis=1)
+    return np.exp(-s.lambdas.get("ankle", 20.0) * e)
+
+
+@reward
+def gait_contact(s, p):
+    e = np.mean(np.abs(s.foot_contact.astype(np.float64) - s.contact_ref), axis=1)
+    return np.exp(-s.lambdas.get("contact", 3.0) * e)
+
+
+def compute_rewards(state: StepState, terms: dict, only_positive: bool = False):
+    """Σ w·r·dt over the configured terms; returns (total (N,), {name: weighted term (N,)})."""
+    total = np.zeros(state.base_height.shape[0])
+    parts = {}
+    for name, term in terms.items():
+        if term.weight == 0.0:
+            continue
+        value = REWARD_FUNCTIONS[name](state, term.params) * (term.weight * state.dt)
+        parts[name] = value
+        total += value
+    if only_positive:
+        total = np.clip(total, 0, None)
+    return total, parts
