@@ -86,11 +86,12 @@ class LocomotionEnv:
         self.depth_bias = np.zeros(n)
         self.box_pos = np.zeros((n, cfg.terrain.max_boxes, 3))
         self.box_size = np.zeros((n, cfg.terrain.max_boxes, 3))
-        self.edges = np.zeros((n, self.grid.max_edges, 4))
+        self.edges = np.zeros((n,) + self.grid.edge_table.shape[2:])
         self.tile = np.zeros((n, 2), dtype=np.int64)
         self.diverged = np.zeros(n, dtype=bool)
         self.total_steps = 0
         self._obs: dict[str, np.ndarray] = {}
+        self._step_rays = None
         self._first_reset = True
 
     # ---- public API -----------------------------------------------------------------------
@@ -190,7 +191,7 @@ class LocomotionEnv:
         log = self._log(parts, reasons, failed, done_ids)
         if done_ids.size:
             self.reset_ids(done_ids)
-        self._obs = self._observe()
+        self._obs = self._observe(done_ids)
         info = {"log": log, "time_outs": timed_out & ~failed, "episode_return_done": self.episode_return[done_ids]}
         return self._obs, reward.astype(np.float32), failed, timed_out & ~failed, info
 
@@ -278,9 +279,17 @@ class LocomotionEnv:
         qd = qvel[:, self.idx.leg_dof_adr]
         return quat, lin, ang, gravity, q, qd
 
-    def _observe(self) -> dict[str, np.ndarray]:
+    def _observe(self, reset_ids: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Observations of every env; terrain rays are reused from this step's evaluation except
+        for the envs just reset (reset_ids), whose rays are cast again at their new pose."""
         quat, lin, ang, gravity, q, qd = self._kinematics()
-        base_h, _, scan_h = self._rays()
+        if reset_ids is None or self._step_rays is None:
+            base_h, _, scan_h = self._rays()
+        else:
+            base_h, _, scan_h = (a.copy() for a in self._step_rays)
+            if reset_ids.size:
+                rb, _, rs = self._rays(reset_ids)
+                base_h[reset_ids], scan_h[reset_ids] = rb, rs
         clean = O.proprio(ang, gravity, self.commands, q - self.default_leg_q, qd, self.actions)
         noisy = clean
         if self.cfg.sensors.noise.enabled:
@@ -320,7 +329,8 @@ class LocomotionEnv:
     def _evaluate(self):
         cfg = self.cfg
         quat, lin, ang, gravity, q, qd = self._kinematics()
-        base_h, feet_h, _ = self._rays()
+        self._step_rays = self._rays()
+        base_h, feet_h, _ = self._step_rays
         feet = self._foot_positions()
         contact, force = self._foot_contact()
         self.air_time += self.dt

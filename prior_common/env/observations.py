@@ -64,7 +64,9 @@ def depth_noise(depth: np.ndarray, bias: np.ndarray, std: float, hole_prob: floa
                 rng: np.random.Generator) -> np.ndarray:
     """Paper Table II: per-episode bias (N,), Gaussian σ, holes (read as far), on normalised depth."""
     scale = far - near
-    noisy = depth + (bias[:, None, None] + rng.normal(0.0, std, depth.shape)) / scale
+    noise = rng.standard_normal(depth.shape, dtype=np.float32)
+    noise *= np.float32(std / scale)
+    noisy = depth + noise + (bias / scale).astype(np.float32)[:, None, None]
     if hole_prob > 0:
-        noisy = np.where(rng.random(depth.shape) < hole_prob, 1.0, noisy)
+        noisy[rng.random(depth.shape, dtype=np.float32) < hole_prob] = 1.0
     return np.clip(noisy, 0.0, 1.0).astype(np.float32)

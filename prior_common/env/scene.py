@@ -85,8 +85,8 @@ def build_scene(cfg: PriorConfig, full_footprint: bool = False) -> tuple[mujoco.
         s.intprm = _rangefinder_depth_prm()
         s.interval = [1.0 / d.rate_hz, 0.0]
         s.delay = d.delay_s
-        if d.delay_s > 0:
-            s.nsample = max(2, int(math.ceil(d.delay_s * d.rate_hz)) + 1)
+        # interval only takes effect with a history buffer; delay needs enough samples to reach back.
+        s.nsample = max(1, int(math.ceil(d.delay_s * d.rate_hz)) + 1)
     if full_footprint:
         torso = spec.body(C.TORSO_BODY)
         ref = spec.camera(C.DEPTH_CAMERA)

@@ -1,0 +1,30 @@
+# `make up` trains on the embedded default (router inside the learner, loopback, one machine);
+# `make test` runs the test suite. Both create the virtual environment when it is missing.
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+ARGS ?=
+
+.PHONY: venv up test bench clean
+
+$(BIN)/prior: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	# torch first, pinned: the CPU wheel (an unpinned torch would pull a multi-GB CUDA build)
+	$(BIN)/pip install --quiet torch==2.13.0
+	$(BIN)/pip install --quiet -e '.[learner,viewer,test]'
+	touch $(BIN)/prior
+
+venv: $(BIN)/prior
+
+up: venv
+	$(BIN)/prior up $(ARGS)
+
+test: venv
+	bash scripts/test.sh
+
+bench: venv
+	$(BIN)/prior bench sim --envs 64 --seconds 5 --json
+
+clean:
+	rm -rf $(VENV) runs

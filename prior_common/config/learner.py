@@ -1,0 +1,91 @@
+"""Learner configuration: PPO, the state estimator, the actor-critic, precision and checkpoints.
+
+Defaults are the paper's setting (PRIOR §III-A, "Training Details") with Isaac Lab's humanoid
+rough-terrain PPO settings. The integrator composes `LearnerConfig` into the root config as
+`learner:`; presets override fields by name (see the field docs).
+
+No torch here: prior_common is shared with processes that never import torch.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class EstimatorConfig(BaseModel):
+    """Sizes and loss weighting of the state estimator (o^{H1}, d^{H2} -> GRU -> e_t)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    proprio_encoder_hidden_dims: list[int] = Field(
+        default=[256], description="hidden layers of the MLP that encodes the flattened H1 x 45 proprio history")
+    proprio_feature_dim: int = Field(default=128, description="output size of the proprio MLP encoder")
+    depth_channels: list[int] = Field(default=[16, 32, 32], description="CNN output channels per conv layer")
+    depth_kernel_sizes: list[int] = Field(default=[5, 3, 3], description="CNN kernel size per conv layer")
+    depth_strides: list[int] = Field(default=[2, 2, 2], description="CNN stride per conv layer")
+    depth_feature_dim: int = Field(default=128, description="output size of the depth CNN encoder")
+    gru_dim: int = Field(default=256, description="hidden size of the single GRU layer (h_in / h_out of the ONNX graph)")
+    latent_dim: int = Field(default=32, description="size of z_t in e_t = [v_hat (3), z (latent_dim), h (height_latent_dim)]")
+    height_latent_dim: int = Field(default=128, description="size of h_t, the height-map latent decoded into m_hat")
+    height_decoder_hidden_dims: list[int] = Field(default=[256, 256], description="MLP(h_t) -> m_hat hidden layers")
+    next_proprio_decoder_hidden_dims: list[int] = Field(
+        default=[256, 128], description="MLP(e_t) -> o_hat_{t+1} hidden layers")
+    loss_coef: float = Field(
+        default=1.0, description="weight of L = MSE(v) + MSE(o_{t+1}) + MSE(m) added to the PPO loss (one optimiser)")
+    policy_gradient: bool = Field(
+        default=True, description="let PPO gradients flow through e_t into the estimator (single-stage, end to end); "
+        "False detaches e_t at the actor input so only L trains the estimator")
+    max_grad_norm: float = Field(default=1.0, description="gradient-norm clip applied to the estimator's parameters")
+
+
+class LearnerConfig(BaseModel):
+    """PPO on rsl-rl with the PRIOR state estimator and an asymmetric actor-critic."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    # Rollout and PPO (Isaac Lab humanoid rough-terrain settings)
+    num_steps_per_env: int = Field(default=24, ge=1, description="rollout length per env per iteration")
+    num_learning_epochs: int = Field(default=5, ge=1, description="PPO epochs per iteration")
+    num_mini_batches: int = Field(default=4, ge=1, description="mini-batches per epoch (env columns are split)")
+    learning_rate: float = Field(default=1e-3, gt=0, description="initial Adam learning rate")
+    schedule: Literal["adaptive", "fixed"] = Field(default="adaptive", description="KL-adaptive or fixed learning rate")
+    desired_kl: float = Field(default=0.01, gt=0, description="target KL of the adaptive schedule")
+    clip_param: float = Field(default=0.2, gt=0, description="PPO ratio clip (also the value clip)")
+    entropy_coef: float = Field(default=0.008, ge=0, description="entropy bonus weight")
+    gamma: float = Field(default=0.99, description="discount")
+    lam: float = Field(default=0.95, description="GAE lambda")
+    max_grad_norm: float = Field(default=1.0, gt=0, description="gradient-norm clip for actor and critic")
+    value_loss_coef: float = Field(default=1.0, description="value loss weight")
+    use_clipped_value_loss: bool = Field(default=True, description="PPO2-style clipped value loss")
+
+    # Networks
+    actor_hidden_dims: list[int] = Field(default=[512, 256, 128], description="actor MLP on [o_t, e_t, phase] (209-D)")
+    critic_hidden_dims: list[int] = Field(default=[512, 256, 128], description="critic MLP on [v_t, o_t, m_t, phase]")
+    activation: str = Field(default="elu", description="activation of all MLPs and the CNN")
+    init_noise_std: float = Field(default=1.0, gt=0, description="initial std of the Gaussian policy (learnable)")
+
+    # State estimator and the paper's ablation switches
+    proprio_history_length: int = Field(default=10, ge=1, description="H1: proprio frames stacked for the estimator")
+    depth_history_length: int = Field(default=2, ge=1, description="H2: depth frames stacked for the estimator")
+    use_depth: bool = Field(default=True, description="False = ablation 'w/o d^{H2}': no depth input to the estimator")
+    use_height_estimation: bool = Field(
+        default=True, description="False = ablation 'w/o m_hat': no height decoder and no height-scan loss term")
+    estimator: EstimatorConfig = Field(default_factory=EstimatorConfig)
+
+    # Execution
+    precision: Literal["fp32", "bf16"] = Field(
+        default="fp32", description="bf16 runs forward/backward under torch.autocast(bfloat16); weights stay fp32")
+    device: Literal["auto", "cpu", "cuda"] = Field(default="auto", description="auto = cuda when available")
+    num_threads: int | None = Field(default=None, description="torch intra-op threads (None = torch default)")
+    seed: int = Field(default=1, description="torch seed for weights and action sampling")
+
+    # Run length and checkpoints
+    max_iterations: int = Field(default=12000, ge=1, description="total PPO iterations of a run (resume included)")
+    save_interval: int = Field(default=50, ge=1, description="write a checkpoint every this many iterations")
+
+    @property
+    def estimate_dim(self) -> int:
+        """Size of e_t = [v_hat (3), z, h]; 163 with the paper's sizes."""
+        return 3 + self.estimator.latent_dim + self.estimator.height_latent_dim

@@ -1,0 +1,60 @@
+"""Distance-based terrain curriculum (legged_gym / Isaac Lab): each env has a level (grid row) and a column."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from prior_common.terrain.config import TerrainConfig
+from prior_common.terrain.grid import TerrainGrid, split_by_weight
+
+
+class TerrainCurriculum:
+    """Per-env terrain level and column.
+
+    Envs are split between terrain types by weight (largest remainder, so small batches keep the proportions)
+    and spread evenly over each type's columns; a column never changes. Initial levels are uniform in
+    [0, cfg.max_init_level].
+    """
+
+    def __init__(self, cfg: TerrainConfig, grid: TerrainGrid, num_envs: int, rng: np.random.Generator):
+        self.cfg, self.grid, self.rng = cfg, grid, rng
+        self.num_envs = num_envs
+        self.cols = np.empty(num_envs, dtype=np.int64)
+        start = 0
+        for kind, n in split_by_weight(cfg.proportions, num_envs).items():
+            columns = np.asarray(grid.columns_of[kind])
+            self.cols[start : start + n] = columns[(np.arange(n) * len(columns)) // max(n, 1)]
+            start += n
+        self.levels = rng.integers(0, min(cfg.max_init_level, grid.rows - 1) + 1, size=num_envs)
+
+    def update(
+        self, env_ids: np.ndarray, distance_walked: np.ndarray, commanded_distance: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Move the given envs at the end of their episodes and return their new (levels, cols).
+
+        distance_walked: horizontal distance from the episode's start; commanded_distance: |v_cmd| times the
+        episode duration. Promote past half a tile; demote below half the commanded distance (unless promoted);
+        past the top level, go to a random level; never below 0.
+        """
+        env_ids = np.asarray(env_ids, dtype=np.int64)
+        distance_walked = np.asarray(distance_walked, dtype=float)
+        promote = distance_walked > self.grid.tile_size / 2
+        demote = (distance_walked < 0.5 * np.asarray(commanded_distance, dtype=float)) & ~promote
+        levels = self.levels[env_ids] + promote.astype(np.int64) - demote.astype(np.int64)
+        past_top = levels >= self.grid.rows
+        levels[past_top] = self.rng.integers(0, self.grid.rows, size=int(past_top.sum()))
+        self.levels[env_ids] = np.maximum(levels, 0)
+        return self.levels[env_ids].copy(), self.cols[env_ids].copy()
+
+    def origins(self, env_ids: np.ndarray | None = None) -> np.ndarray:
+        """Grid-frame centres (n, 2) of the envs' current tiles."""
+        ids = slice(None) if env_ids is None else env_ids
+        return self.grid.origin(self.levels[ids], self.cols[ids])
+
+    def mean_level(self) -> float:
+        return float(self.levels.mean()) if self.num_envs else 0.0
+
+    def mean_level_per_type(self) -> dict[str, float]:
+        """Mean level of the envs on each terrain type that has envs."""
+        kinds = np.asarray(self.grid.kinds)[self.cols]
+        return {k: float(self.levels[kinds == k].mean()) for k in self.grid.columns_of if np.any(kinds == k)}

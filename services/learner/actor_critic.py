@@ -1,0 +1,114 @@
+"""Asymmetric actor-critic of PRIOR on rsl-rl's MLPModel.
+
+Actor: [o_t (45), e_t (163), phase (1)] = 209 -> MLP [512, 256, 128] -> 12 joint-position offsets,
+Gaussian with a learnable state-independent std (rsl-rl's GaussianDistribution). e_t comes from
+the state estimator, which lives inside the actor, so PPO and the estimator loss train it in one pass.
+
+Critic: [v_t (3), o_t (45), m_t (187), phase (1)] -> MLP -> V (privileged, not recurrent).
+"""
+
+from __future__ import annotations
+
+import torch
+from rsl_rl.models import MLPModel
+from rsl_rl.modules import GaussianDistribution
+from tensordict import TensorDict
+
+from prior_common.config.learner import LearnerConfig
+
+from .estimator import StateEstimator
+from .obs_layout import BASE_LIN_VEL, DEPTH_HISTORY, HEIGHT_SCAN, PHASE, PROPRIO, PROPRIO_HISTORY, ObsDims
+
+CRITIC_KEYS = [BASE_LIN_VEL, PROPRIO, HEIGHT_SCAN, PHASE]
+
+
+class PriorActor(MLPModel):
+    """The policy: state estimator + MLP head + Gaussian.
+
+    Inputs (a TensorDict): `proprio_history` (..., H1, 45) oldest first (its last frame is o_t),
+    `depth_history` (..., H2, H, W) when depth is used, `phase` (..., 1).
+
+    Recurrent but stateless: the GRU state goes in as `hidden_state` and the new one is left in
+    `hidden_out` (InferencePolicy holds it per env). Two modes, chosen by `masks`:
+      - one step: batch [N], hidden_state (1, N, G) or None (zeros);
+      - update: batch [T, n] of whole rollout columns, masks (T, n_traj) of the trajectories split
+        at dones and hidden_state (1, n_traj, G) at each trajectory's start (see storage.py).
+    `estimate` keeps the last e_t for the estimator loss and for publishing m_hat.
+    """
+
+    is_recurrent: bool = True
+
+    def __init__(self, dims: ObsDims, cfg: LearnerConfig) -> None:
+        self._estimate_dim = cfg.estimate_dim  # read by _get_latent_dim during MLPModel.__init__
+        template = TensorDict({PROPRIO: torch.zeros(1, dims.proprio), PHASE: torch.zeros(1, dims.phase)},
+                              batch_size=[1])
+        distribution = {"class_name": GaussianDistribution, "init_std": cfg.init_noise_std, "std_type": "scalar"}
+        super().__init__(template, {"actor": [PROPRIO, PHASE]}, "actor", dims.num_actions, cfg.actor_hidden_dims,
+                         cfg.activation, obs_normalization=False, distribution_cfg=distribution)
+        self.dims = dims
+        self.estimator = StateEstimator(dims, cfg)
+        self.detach_estimate = not cfg.estimator.policy_gradient
+        self.estimate: torch.Tensor | None = None
+        self.hidden_out: torch.Tensor | None = None
+
+    @property
+    def input_dim(self) -> int:
+        """209 with the paper's sizes: o_t (45) + e_t (163) + phase (1)."""
+        return self._get_latent_dim()
+
+    def _get_latent_dim(self) -> int:
+        return self.obs_dim + self._estimate_dim
+
+    def latent_from(self, proprio_history: torch.Tensor, depth_history: torch.Tensor | None, phase: torch.Tensor,
+                    hidden_state: torch.Tensor | None, masks: torch.Tensor | None = None) -> torch.Tensor:
+        """[o_t, e_t, phase]; also sets `estimate` and (one-step mode) `hidden_out`."""
+        latent, self.estimate, self.hidden_out = self.latent_and_estimate(proprio_history, depth_history, phase,
+                                                                          hidden_state, masks)
+        return latent
+
+    def latent_and_estimate(self, proprio_history: torch.Tensor, depth_history: torch.Tensor | None,
+                            phase: torch.Tensor, hidden_state: torch.Tensor | None, masks: torch.Tensor | None = None
+                            ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """Pure version (no stored state; ONNX export): (actor input, e_t, new GRU state or None)."""
+        features = self.estimator.encode(proprio_history, depth_history)
+        hidden_out = None
+        if masks is None:
+            if hidden_state is None:
+                hidden_state = self.estimator.initial_hidden(features.shape[0], features.device)
+            estimate, hidden_out = self.estimator.step(features, hidden_state)
+        else:
+            assert hidden_state is not None, "the update needs the hidden state at each trajectory start"
+            estimate = self.estimator.sequence(features, masks, hidden_state)
+        policy_estimate = estimate.detach() if self.detach_estimate else estimate
+        latent = torch.cat([proprio_history[..., -1, :], policy_estimate.to(phase.dtype), phase], dim=-1)
+        return latent, estimate, hidden_out
+
+    def get_latent(self, obs: TensorDict, masks: torch.Tensor | None = None,
+                   hidden_state: torch.Tensor | None = None) -> torch.Tensor:
+        depth = obs.get(DEPTH_HISTORY) if self.estimator.uses_depth else None
+        return self.latent_from(obs[PROPRIO_HISTORY], depth, obs[PHASE], hidden_state, masks)
+
+    def forward(self, obs: TensorDict, masks: torch.Tensor | None = None, hidden_state: torch.Tensor | None = None,
+                stochastic_output: bool = False) -> torch.Tensor:
+        # As MLPModel.forward, with the action mean cast to fp32 so that log-probs and ratios are
+        # computed in full precision under bf16 autocast.
+        mean = self.mlp(self.get_latent(obs, masks, hidden_state)).float()
+        assert self.distribution is not None
+        if stochastic_output:
+            self.distribution.update(mean)
+            return self.distribution.sample()
+        return self.distribution.deterministic_output(mean)
+
+
+class PriorCritic(MLPModel):
+    """Privileged value function on [base_lin_vel, proprio, height_scan, phase]; fp32 output."""
+
+    def __init__(self, dims: ObsDims, cfg: LearnerConfig) -> None:
+        sizes = {BASE_LIN_VEL: dims.base_lin_vel, PROPRIO: dims.proprio, HEIGHT_SCAN: dims.height_scan,
+                 PHASE: dims.phase}
+        template = TensorDict({k: torch.zeros(1, d) for k, d in sizes.items()}, batch_size=[1])
+        super().__init__(template, {"critic": CRITIC_KEYS}, "critic", 1, cfg.critic_hidden_dims, cfg.activation)
+
+    def forward(self, obs: TensorDict, masks: torch.Tensor | None = None, hidden_state: torch.Tensor | None = None,
+                stochastic_output: bool = False) -> torch.Tensor:
+        return super().forward(obs, masks, hidden_state, stochastic_output).float()

@@ -1,0 +1,139 @@
+"""PRIOR state estimator (paper §III-A, "State Estimator").
+
+    o_t^{H1} (H1 x 45)     -> MLP -> 128 ─┐
+    d_t^{H2} (H2 x 36 x 64) -> CNN -> 128 ─┴─ concat -> GRU (1 layer) -> Linear -> e_t (163)
+
+    e_t = [v_hat (3), z (32), h (128)];   m_hat = MLP(h) (height scan, 187);   o_hat_{t+1} = MLP(e_t) (45)
+
+    L = MSE(v_hat, v_t) + MSE(o_hat_{t+1}, o_{t+1}) + MSE(m_hat, m_t)
+
+Targets come from the privileged observations: `base_lin_vel`, the next step's `proprio_clean`
+(masked where the episode ended, since the next observation then belongs to a new episode) and
+`height_scan`. Ablations: without depth the GRU sees only the proprio features; without height
+estimation there is no height decoder and no MSE(m_hat) term (h_t stays, unsupervised).
+
+How L is trained is decided in ppo.py (PriorPPO): it is a weighted extra term of the PPO loss
+in the same optimiser, one backward pass.
+
+Recurrence uses rsl-rl's RNN module: `step` for one control step with an explicit hidden state
+(rollouts, inference, ONNX), `sequence` for the update, where features of whole rollout columns
+are padded into trajectories (rsl-rl's layout: split at dones, env-major) and run from the
+hidden state stored at each trajectory's start.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn as nn
+from rsl_rl.modules import CNN, MLP, RNN
+from rsl_rl.utils import resolve_nn_activation
+from tensordict import TensorDict
+
+from prior_common.config.learner import LearnerConfig
+
+from .obs_layout import BASE_LIN_VEL, HEIGHT_SCAN, ObsDims
+
+VELOCITY_DIM = 3
+NEXT_PROPRIO = "next_proprio_clean"  # storage key: o_{t+1} target
+NEXT_VALID = "next_valid"            # storage key: 1 where o_{t+1} continues the same episode
+
+
+class DepthEncoder(nn.Module):
+    """rsl-rl CNN over the H2 stacked depth frames (as channels), then Linear -> feature_dim."""
+
+    def __init__(self, depth_shape: tuple[int, int], num_frames: int, cfg: LearnerConfig) -> None:
+        super().__init__()
+        e = cfg.estimator
+        self.cnn = CNN(depth_shape, num_frames, e.depth_channels, e.depth_kernel_sizes, e.depth_strides,
+                       activation=cfg.activation, flatten=True)
+        self.project = nn.Sequential(nn.Linear(self.cnn.output_dim, e.depth_feature_dim),  # type: ignore[arg-type]
+                                     resolve_nn_activation(cfg.activation))
+
+    def forward(self, depth_history: torch.Tensor) -> torch.Tensor:
+        lead = depth_history.shape[:-3]
+        x = depth_history.reshape(-1, *depth_history.shape[-3:])
+        return self.project(self.cnn(x)).reshape(*lead, -1)
+
+
+class StateEstimator(nn.Module):
+    def __init__(self, dims: ObsDims, cfg: LearnerConfig) -> None:
+        super().__init__()
+        e = cfg.estimator
+        self.proprio_history_length = cfg.proprio_history_length
+        self.depth_history_length = cfg.depth_history_length
+        self.velocity_dim = VELOCITY_DIM
+        self.latent_dim = e.latent_dim
+        self.height_latent_dim = e.height_latent_dim
+        self.estimate_dim = cfg.estimate_dim
+        self.gru_dim = e.gru_dim
+
+        self.proprio_encoder = MLP(cfg.proprio_history_length * dims.proprio, e.proprio_feature_dim,
+                                   e.proprio_encoder_hidden_dims, cfg.activation, last_activation=cfg.activation)
+        feature_dim = e.proprio_feature_dim
+        self.depth_encoder: DepthEncoder | None = None
+        if cfg.use_depth:
+            if dims.depth is None:
+                raise ValueError("use_depth is set but the observation layout has no depth")
+            self.depth_encoder = DepthEncoder(dims.depth, cfg.depth_history_length, cfg)
+            feature_dim += e.depth_feature_dim
+        self.memory = RNN(feature_dim, e.gru_dim, num_layers=1, type="gru")
+        self.estimate_head = nn.Linear(e.gru_dim, self.estimate_dim)
+        self.height_decoder: MLP | None = None
+        if cfg.use_height_estimation:
+            self.height_decoder = MLP(e.height_latent_dim, dims.height_scan, e.height_decoder_hidden_dims,
+                                      cfg.activation)
+        self.next_proprio_decoder = MLP(self.estimate_dim, dims.proprio, e.next_proprio_decoder_hidden_dims,
+                                        cfg.activation)
+
+    @property
+    def uses_depth(self) -> bool:
+        return self.depth_encoder is not None
+
+    def initial_hidden(self, num_envs: int, device: torch.device | str = "cpu") -> torch.Tensor:
+        return torch.zeros(1, num_envs, self.gru_dim, device=device)
+
+    def encode(self, proprio_history: torch.Tensor, depth_history: torch.Tensor | None) -> torch.Tensor:
+        """Features (..., F) from histories with any leading batch dims: (..., H1, 45), (..., H2, H, W)."""
+        feats = self.proprio_encoder(proprio_history.flatten(-2))
+        if self.depth_encoder is not None:
+            assert depth_history is not None, "depth history missing"
+            feats = torch.cat([feats, self.depth_encoder(depth_history)], dim=-1)
+        return feats
+
+    def step(self, features: torch.Tensor, hidden: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """One control step: features (N, F), hidden (1, N, G) -> e_t (N, E), new hidden (1, N, G)."""
+        out, hidden_out = self.memory.rnn(features.unsqueeze(0), hidden.to(features.dtype))
+        return self.estimate_head(out.squeeze(0)), hidden_out.float()  # the carried state stays fp32
+
+    def sequence(self, features: torch.Tensor, masks: torch.Tensor, hidden: torch.Tensor) -> torch.Tensor:
+        """Rollout columns: features (T, n, F); masks (T, n_traj) of the trajectories split at dones;
+        hidden (1, n_traj, G) at each trajectory's start -> e (T, n, E)."""
+        t, n, f = features.shape
+        padded = features.new_zeros(masks.shape[1], t, f)             # (n_traj, T, F)
+        padded[masks.transpose(0, 1)] = features.transpose(0, 1).reshape(-1, f)
+        out = self.memory(padded.transpose(0, 1), masks, hidden.to(features.dtype))  # unpadded (T, n, G)
+        return self.estimate_head(out)
+
+    def split(self, estimate: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """e_t -> (v_hat, z, h)."""
+        return torch.split(estimate, [self.velocity_dim, self.latent_dim, self.height_latent_dim], dim=-1)
+
+    def decode_height(self, estimate: torch.Tensor) -> torch.Tensor | None:
+        """m_hat = MLP(h_t); None when height estimation is off."""
+        if self.height_decoder is None:
+            return None
+        return self.height_decoder(self.split(estimate)[2])
+
+    def losses(self, estimate: torch.Tensor, targets: TensorDict) -> dict[str, torch.Tensor]:
+        """The estimator's MSE terms and their sum ("total"); computed in fp32."""
+        v_hat, _, _ = self.split(estimate)
+        terms = {"velocity": (v_hat.float() - targets[BASE_LIN_VEL]).pow(2).mean()}
+        o_hat = self.next_proprio_decoder(estimate).float()
+        valid = targets[NEXT_VALID]
+        squared = (o_hat - targets[NEXT_PROPRIO]).pow(2) * valid
+        terms["next_proprio"] = squared.sum() / (valid.sum() * o_hat.shape[-1]).clamp_min(1.0)
+        m_hat = self.decode_height(estimate)
+        if m_hat is not None:
+            terms["height_scan"] = (m_hat.float() - targets[HEIGHT_SCAN]).pow(2).mean()
+        terms["total"] = sum(terms.values())  # type: ignore[assignment]
+        return terms

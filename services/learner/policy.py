@@ -1,0 +1,112 @@
+"""The one inference path: observation dict -> actions, for training rollouts, eval and the policy API.
+
+`InferencePolicy` holds, per env, the proprio history (H1 x 45, fp32), the depth history
+(H2 x H x W, fp16, the storage's dtype, so that acting and the update see identical inputs) and the
+GRU state (1, N, G). Episode boundaries follow history.py: after a done, the next observation's
+frames fill the whole stack and the GRU state restarts from zeros.
+
+ONNX export (export.py) runs the same PriorActor.latent_from + MLP head on explicit inputs; a
+deployment keeps the histories and h_in/h_out itself, exactly as this class does.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from contextlib import nullcontext
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+from .actor_critic import PriorActor
+from .history import FrameHistory
+from .obs_layout import DEPTH, DEPTH_HISTORY, PHASE, PROPRIO, PROPRIO_HISTORY
+from .storage import DEPTH_STORAGE_DTYPE
+
+
+def autocast_context(device: torch.device | str, precision: str):
+    """torch.autocast(bfloat16) for "bf16", a no-op for "fp32"."""
+    if precision == "bf16":
+        return torch.autocast(device_type=torch.device(device).type, dtype=torch.bfloat16)
+    return nullcontext()
+
+
+class InferencePolicy:
+    def __init__(self, actor: PriorActor, num_envs: int, device: torch.device | str = "cpu",
+                 precision: str = "fp32") -> None:
+        self.actor = actor
+        self.num_envs = num_envs
+        self.device = torch.device(device)
+        self.precision = precision
+        dims, estimator = actor.dims, actor.estimator
+        self.proprio_history = FrameHistory(num_envs, estimator.proprio_history_length, (dims.proprio,),
+                                            device=self.device)
+        self.depth_history: FrameHistory | None = None
+        if estimator.uses_depth:
+            assert dims.depth is not None
+            self.depth_history = FrameHistory(num_envs, estimator.depth_history_length, dims.depth,
+                                              dtype=DEPTH_STORAGE_DTYPE, device=self.device)
+        self.hidden = estimator.initial_hidden(num_envs, self.device)
+        self.new_episode = torch.ones(num_envs, dtype=torch.bool, device=self.device)
+        self.estimate: torch.Tensor | None = None  # e_t of the last act, (N, 163)
+
+    # ---- episode bookkeeping -------------------------------------------------------------------
+    def reset(self, env_ids: Sequence[int] | torch.Tensor | None = None) -> None:
+        """Forget the history and GRU state of these envs (all if None); their next obs starts fresh."""
+        if env_ids is None:
+            env_ids = torch.arange(self.num_envs, device=self.device)
+        env_ids = torch.as_tensor(env_ids, dtype=torch.long, device=self.device)
+        self.new_episode[env_ids] = True
+        self.hidden[:, env_ids] = 0.0
+
+    def mark_done(self, dones: torch.Tensor) -> None:
+        """After env.step: envs with done=True begin a new episode at the next observation."""
+        done = torch.as_tensor(dones, device=self.device).reshape(-1).bool()
+        self.new_episode |= done
+        self.hidden[:, done] = 0.0
+
+    # ---- acting --------------------------------------------------------------------------------
+    def inputs(self, obs: Mapping[str, torch.Tensor | np.ndarray]) -> TensorDict:
+        """Push this step's frames and return the actor's input (proprio/depth histories, phase)."""
+        proprio = torch.as_tensor(obs[PROPRIO], device=self.device, dtype=torch.float32)
+        stacks = {PROPRIO_HISTORY: self.proprio_history.push(proprio, self.new_episode),
+                  PHASE: torch.as_tensor(obs[PHASE], device=self.device, dtype=torch.float32)}
+        if self.depth_history is not None:
+            depth = torch.as_tensor(obs[DEPTH], device=self.device)
+            stacks[DEPTH_HISTORY] = self.depth_history.push(depth, self.new_episode).float()
+        self.new_episode[:] = False
+        return TensorDict(stacks, batch_size=[self.num_envs], device=self.device)
+
+    @torch.no_grad()
+    def act(self, obs: Mapping[str, torch.Tensor | np.ndarray], stochastic: bool = False) -> torch.Tensor:
+        """Actions (N, 12): the Gaussian mean, or a sample when `stochastic` (PPO rollouts).
+        Leaves the distribution of this step in `actor` (log-probs for PPO) and e_t in `estimate`."""
+        inputs = self.inputs(obs)
+        with autocast_context(self.device, self.precision):
+            actions = self.actor(inputs, hidden_state=self.hidden, stochastic_output=stochastic)
+        assert self.actor.hidden_out is not None and self.actor.estimate is not None
+        self.hidden = self.actor.hidden_out
+        self.estimate = self.actor.estimate.float()
+        return actions
+
+    def __call__(self, obs: Mapping[str, torch.Tensor | np.ndarray]) -> np.ndarray:
+        """Deterministic actions as a float32 numpy array, for numpy envs and the policy API."""
+        return self.act(obs).cpu().numpy().astype(np.float32)
+
+    # ---- estimates of the last step ----------------------------------------------------------------
+    def velocity_estimate(self, env_ids: Sequence[int] | torch.Tensor | None = None) -> torch.Tensor:
+        """v_hat (n, 3), base frame, m/s."""
+        assert self.estimate is not None, "act() first"
+        v_hat, _, _ = self.actor.estimator.split(self._rows(self.estimate, env_ids))
+        return v_hat
+
+    @torch.no_grad()
+    def height_scan_estimate(self, env_ids: Sequence[int] | torch.Tensor | None = None) -> torch.Tensor | None:
+        """m_hat (n, 187) in the height_scan's units; None without height estimation."""
+        assert self.estimate is not None, "act() first"
+        return self.actor.estimator.decode_height(self._rows(self.estimate, env_ids))
+
+    def _rows(self, x: torch.Tensor, env_ids: Sequence[int] | torch.Tensor | None) -> torch.Tensor:
+        if env_ids is None:
+            return x
+        return x[torch.as_tensor(env_ids, dtype=torch.long, device=x.device)]

@@ -1,0 +1,383 @@
+"""RemoteVecEnv: every live sim server, stepped concurrently over Zenoh, as one rsl-rl VecEnv.
+
+Membership comes from liveliness tokens ``prior/sim/<id>``. It changes only in
+`sync_membership()`, which the training loop calls at each iteration boundary: servers that
+appeared are asked for info and reset and join; servers that died are removed. A server that
+dies during a rollout (liveliness DELETE, step timeout, error or bad reply) is dropped at once
+with a log line: its columns read zero observations, zero reward and no done, and
+`valid_mask` is False for them until the next sync, so none of its rollout enters an update.
+
+Observations are a TensorDict with the env's keys, float32, batch [num_envs] (depth decoded
+from uint16 mm back to the env's [0, 1]), exactly like LocalVecEnv.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+import zenoh
+from rsl_rl.env import VecEnv
+from tensordict import TensorDict
+
+from prior_common.protocol import keys
+from prior_common.protocol.codec import Limits, ProtocolError, pack, unpack
+from prior_common.protocol.messages import (
+    NUM_ACTIONS,
+    ErrorReply,
+    InfoReply,
+    InfoRequest,
+    ResetReply,
+    ResetRequest,
+    StepReply,
+    StepRequest,
+)
+
+log = logging.getLogger("prior.learner.remote_env")
+
+REPLY_LIMITS = Limits(max_message_bytes=512 * 1024 * 1024, max_array_bytes=512 * 1024 * 1024)
+
+
+class ServerFailure(Exception):
+    """A server that did not answer a request properly (timeout, error reply, bad reply)."""
+
+
+@dataclass(eq=False)
+class Member:
+    """One sim server in the current membership and its columns [start, start + num_envs)."""
+
+    server_id: str
+    info: InfoReply
+    start: int = 0
+    next_step: int = 0
+    alive: bool = True
+    obs: dict[str, np.ndarray] = field(default_factory=dict)  # latest observations
+
+    @property
+    def num_envs(self) -> int:
+        return self.info.num_envs
+
+    @property
+    def columns(self) -> slice:
+        return slice(self.start, self.start + self.num_envs)
+
+
+@dataclass
+class TransportStats:
+    """Time and bytes spent in step(), accumulated since the last reset_stats()."""
+
+    steps: int = 0
+    wall_s: float = 0.0  # total time inside step()
+    encode_send_s: float = 0.0  # packing requests and handing them to Zenoh
+    wait_s: float = 0.0  # waiting for replies (includes the servers' simulation time)
+    decode_s: float = 0.0  # unpacking replies, building the TensorDict
+    server_sim_s: float = 0.0  # per step, the slowest server's env.step time, summed
+    bytes_sent: int = 0
+    bytes_received: int = 0
+    env_steps: int = 0  # sum over steps of the live envs
+
+    def transport_s(self) -> float:
+        """Time spent in serialisation and transport: step() time not covered by simulation."""
+        return max(self.wall_s - self.server_sim_s, 0.0)
+
+
+class RemoteVecEnv(VecEnv):
+    def __init__(self, session: zenoh.Session, device: str | torch.device = "cpu", *, step_timeout_s: float = 10.0,
+                 request_timeout_s: float = 30.0, min_servers: int = 0, wait_for_servers_s: float = 0.0,
+                 reply_limits: Limits = REPLY_LIMITS):
+        """session: an open Zenoh session (the learner's router session or a client).
+        step_timeout_s: a server that takes longer to answer a step is dropped.
+        request_timeout_s: the same for info and reset (they carry the terrain and first obs).
+        min_servers / wait_for_servers_s: wait up to this long for that many servers before the
+        first sync (the training loop also waits while num_envs is 0)."""
+        self.session = session
+        self.device = torch.device(device)
+        self.step_timeout_s = step_timeout_s
+        self.request_timeout_s = request_timeout_s
+        self.reply_limits = reply_limits
+        self.num_actions = NUM_ACTIONS
+        self.num_envs = 0
+        self.max_episode_length = 1
+        self.cfg: dict[str, Any] = {}
+        self.members: list[Member] = []
+        self.valid_mask = torch.ones(0, dtype=torch.bool)
+        self.episode_length_buf = torch.zeros(0, dtype=torch.long, device=self.device)
+        self.stats = TransportStats()
+        self._spec: dict | None = None  # observation spec every member must share
+        self._refused: set[str] = set()  # live servers that are incompatible (not retried until they leave)
+        self._left: set[str] = set()  # liveliness DELETEs since the last look
+        self._lock = threading.Lock()
+        self._subscriber = session.liveliness().declare_subscriber(keys.SIM_LIVELINESS_ALL, self._on_liveliness,
+                                                                   history=True)
+        deadline = time.monotonic() + wait_for_servers_s
+        while len(self.live_servers()) < min_servers and time.monotonic() < deadline:
+            time.sleep(0.1)
+        self.sync_membership()
+
+    # ---- membership ------------------------------------------------------------------------
+
+    def _on_liveliness(self, sample: zenoh.Sample) -> None:
+        server_id = keys.server_id_from_key(str(sample.key_expr))
+        if server_id is None:
+            return
+        with self._lock:
+            if sample.kind == zenoh.SampleKind.DELETE:
+                self._left.add(server_id)
+                self._refused.discard(server_id)
+            else:
+                self._left.discard(server_id)
+
+    def live_servers(self, timeout_s: float = 2.0) -> set[str]:
+        """Ids of the servers whose liveliness token is alive now."""
+        live = set()
+        for reply in self.session.liveliness().get(keys.SIM_LIVELINESS_ALL, timeout=timeout_s):
+            if reply.ok is not None:
+                server_id = keys.server_id_from_key(str(reply.ok.key_expr))
+                if server_id is not None:
+                    live.add(server_id)
+        return live
+
+    def sync_membership(self) -> bool:
+        """Apply membership changes (call at an iteration boundary). Returns True when the set of
+        servers changed; then num_envs and the column layout may differ and reset() is due."""
+        before = [m.server_id for m in self.members]
+        live = self.live_servers()
+        with self._lock:
+            self._left.clear()
+            refused = set(self._refused)
+        for m in self.members:
+            if m.alive and m.server_id not in live:
+                self._drop(m, "its liveliness token is gone")
+        self.members = [m for m in self.members if m.alive]
+        current = {m.server_id for m in self.members}
+        joiners = sorted(live - current - refused)
+        if joiners:
+            self.members.extend(self._join(joiners))
+        self._layout()
+        after = [m.server_id for m in self.members]
+        changed = after != before
+        if changed:
+            gone, new = sorted(set(before) - set(after)), sorted(set(after) - set(before))
+            log.warning("membership: %d server(s), %d envs (joined: %s; left: %s)", len(after), self.num_envs,
+                        ", ".join(new) or "-", ", ".join(gone) or "-")
+        return changed
+
+    def _join(self, server_ids: list[str]) -> list[Member]:
+        infos = self._query_all([(sid, keys.sim_info(sid), pack(InfoRequest().to_wire())) for sid in server_ids],
+                                self.request_timeout_s)
+        candidates = []
+        for sid, result in zip(server_ids, infos):
+            try:
+                info = InfoReply.from_wire(self._unpack_reply(sid, result))
+                self._check_compatible(info)
+            except (ServerFailure, ProtocolError) as e:
+                log.warning("server %s not joined: %s", sid, e)
+                if isinstance(e, ProtocolError) and e.code == "incompatible":
+                    with self._lock:
+                        self._refused.add(sid)
+                continue
+            candidates.append(Member(sid, info))
+        resets = self._reset_members(candidates)
+        return [m for m, ok in zip(candidates, resets) if ok]
+
+    def _check_compatible(self, info: InfoReply) -> None:
+        spec = {k: (f.shape, f.wire_dtype) for k, f in info.observation_spec.items()}
+        if info.num_actions != NUM_ACTIONS:
+            raise ProtocolError(f"num_actions {info.num_actions} != {NUM_ACTIONS}", field="num_actions",
+                                code="incompatible")
+        reference = self._spec if self._spec is not None else spec
+        if spec != reference:
+            raise ProtocolError(f"observation spec {spec} differs from the other servers' {reference}",
+                                field="observation_spec", code="incompatible")
+        self._spec = reference
+
+    def _layout(self) -> None:
+        start = 0
+        for m in self.members:
+            m.start = start
+            start += m.num_envs
+        self.num_envs = start
+        self.valid_mask = torch.ones(start, dtype=torch.bool)
+        self.episode_length_buf = torch.zeros(start, dtype=torch.long, device=self.device)
+        if self.members:
+            first = self.members[0].info
+            self.max_episode_length = first.max_episode_length
+            self.cfg = first.config
+
+    def _drop(self, member: Member, reason: str) -> None:
+        if not member.alive:
+            return
+        member.alive = False
+        if self.valid_mask.numel() >= member.start + member.num_envs:
+            self.valid_mask[member.columns] = False
+        log.warning("dropping sim server %s (%d envs): %s; its columns are invalid until the next sync",
+                    member.server_id, member.num_envs, reason)
+
+    def _drop_departed(self) -> None:
+        with self._lock:
+            left, self._left = self._left, set()
+        for m in self.members:
+            if m.alive and m.server_id in left:
+                self._drop(m, "its liveliness token was withdrawn")
+
+    # ---- requests --------------------------------------------------------------------------
+
+    def _query_all(self, requests: list[tuple[str, str, bytes]], timeout_s: float) -> list[Any]:
+        """Send every query, then gather: one reply (or a ServerFailure) per request, in order."""
+        handlers = []
+        for sid, key, payload in requests:
+            self.stats.bytes_sent += len(payload)
+            handlers.append(self.session.get(key, payload=payload, timeout=timeout_s))
+        return [self._first_reply(handler) for handler in handlers]
+
+    @staticmethod
+    def _first_reply(handler) -> zenoh.Reply | ServerFailure:
+        for reply in handler:
+            return reply
+        return ServerFailure("no reply (server gone)")
+
+    def _unpack_reply(self, server_id: str, result: Any) -> dict:
+        if isinstance(result, ServerFailure):
+            raise result
+        if result.ok is None:
+            raw = result.err.payload.to_bytes()
+            try:
+                error = ErrorReply.from_wire(unpack(raw))
+            except ProtocolError:
+                raise ServerFailure(f"error reply: {raw[:200]!r}") from None
+            raise ServerFailure(f"error reply {error}")
+        raw = result.ok.payload.to_bytes()
+        self.stats.bytes_received += len(raw)
+        try:
+            return unpack(raw, limits=self.reply_limits)
+        except ProtocolError as e:
+            raise ServerFailure(f"bad reply: {e}") from None
+
+    def _reset_members(self, members: list[Member]) -> list[bool]:
+        payload = pack(ResetRequest().to_wire())
+        results = self._query_all([(m.server_id, keys.sim_reset(m.server_id), payload) for m in members],
+                                  self.request_timeout_s)
+        ok = []
+        for m, result in zip(members, results):
+            try:
+                reply = ResetReply.from_wire(self._unpack_reply(m.server_id, result), spec=m.info.observation_spec,
+                                             num_envs=m.num_envs, depth=m.info.depth, limits=self.reply_limits)
+            except (ServerFailure, ProtocolError) as e:
+                if m in self.members:
+                    self._drop(m, f"reset failed: {e}")
+                else:
+                    log.warning("server %s not joined: reset failed: %s", m.server_id, e)
+                ok.append(False)
+                continue
+            m.next_step, m.obs = reply.next_step, reply.obs
+            ok.append(True)
+        return ok
+
+    # ---- VecEnv ----------------------------------------------------------------------------
+
+    def reset(self) -> TensorDict:
+        """Reset every env of every member; returns the first observations."""
+        self._drop_departed()
+        self._reset_members([m for m in self.members if m.alive])
+        self.episode_length_buf.zero_()
+        return self.get_observations()
+
+    def get_observations(self) -> TensorDict:
+        return self._gather_obs()
+
+    def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
+        t0 = time.perf_counter()
+        self._drop_departed()
+        a = np.ascontiguousarray(actions.detach().to("cpu", torch.float32).numpy())
+        if a.shape != (self.num_envs, self.num_actions):
+            raise ValueError(f"actions must be ({self.num_envs}, {self.num_actions}), got {tuple(a.shape)}")
+        live = [m for m in self.members if m.alive]
+        requests = [(m.server_id, keys.sim_step(m.server_id), pack(StepRequest(m.next_step, a[m.columns]).to_wire()))
+                    for m in live]
+        handlers = []
+        for _, key, payload in requests:
+            self.stats.bytes_sent += len(payload)
+            handlers.append(self.session.get(key, payload=payload, timeout=self.step_timeout_s))
+        t_sent = time.perf_counter()
+        results = [self._first_reply(h) for h in handlers]
+        t2 = time.perf_counter()
+
+        n = self.num_envs
+        reward = np.zeros(n, np.float32)
+        terminated = np.zeros(n, bool)
+        truncated = np.zeros(n, bool)
+        logs: list[tuple[int, dict[str, float]]] = []
+        slowest = 0.0
+        for m, result in zip(live, results):
+            try:
+                reply = StepReply.from_wire(self._unpack_reply(m.server_id, result), spec=m.info.observation_spec,
+                                            num_envs=m.num_envs, depth=m.info.depth, limits=self.reply_limits)
+                if reply.step != m.next_step:
+                    raise ServerFailure(f"reply for step {reply.step}, expected {m.next_step}")
+            except (ServerFailure, ProtocolError) as e:
+                self._drop(m, f"step {m.next_step} failed: {e}")
+                continue
+            m.next_step += 1
+            m.obs = reply.obs
+            cols = m.columns
+            reward[cols], terminated[cols], truncated[cols] = reply.reward, reply.terminated, reply.truncated
+            logs.append((m.num_envs, reply.log))
+            slowest = max(slowest, reply.sim_s)
+
+        obs = self._gather_obs()
+        dones = terminated | truncated
+        dones_t = torch.from_numpy(dones).to(self.device)
+        self.episode_length_buf += 1
+        self.episode_length_buf[dones_t] = 0
+        extras = {"time_outs": torch.from_numpy(truncated).to(self.device), "log": merge_logs(logs)}
+        t3 = time.perf_counter()
+
+        s = self.stats
+        s.steps += 1
+        s.encode_send_s += t_sent - t0
+        s.wait_s += t2 - t_sent
+        s.decode_s += t3 - t2
+        s.wall_s += t3 - t0
+        s.server_sim_s += slowest
+        s.env_steps += sum(m.num_envs for m in live if m.alive)
+        return (obs, torch.from_numpy(reward).to(self.device), dones_t, extras)
+
+    def _gather_obs(self) -> TensorDict:
+        """The members' latest observations side by side; zeros for dropped members."""
+        n = self.num_envs
+        spec = self._spec or {}
+        arrays = {}
+        for name, (shape, _) in spec.items():
+            parts = [m.obs[name] if m.alive and m.obs else np.zeros((m.num_envs, *shape), np.float32)
+                     for m in self.members]
+            arrays[name] = np.concatenate(parts) if parts else np.zeros((0, *shape), np.float32)
+        tensors = {k: torch.from_numpy(np.ascontiguousarray(v, dtype=np.float32)).to(self.device)
+                   for k, v in arrays.items()}
+        return TensorDict(tensors, batch_size=[n], device=self.device)
+
+    def reset_stats(self) -> TransportStats:
+        stats, self.stats = self.stats, TransportStats()
+        return stats
+
+    def close(self) -> None:
+        try:
+            self._subscriber.undeclare()
+        except Exception:
+            pass
+
+
+def merge_logs(logs: list[tuple[int, dict[str, float]]]) -> dict[str, float]:
+    """Per-server log scalars -> one dict, each key averaged over the servers that report it,
+    weighted by their env counts."""
+    sums: dict[str, float] = {}
+    weights: dict[str, int] = {}
+    for num_envs, entries in logs:
+        for k, v in entries.items():
+            sums[k] = sums.get(k, 0.0) + v * num_envs
+            weights[k] = weights.get(k, 0) + num_envs
+    return {k: sums[k] / weights[k] for k in sums}

@@ -1,0 +1,355 @@
+"""PRIOR's training loop, owned by the learner rather than rsl-rl's OnPolicyRunner, because the remote
+env is elastic: sim servers join and leave, so num_envs may change between iterations and columns
+may die during a rollout.
+
+Per iteration:
+ 1. env.sync_membership(); if num_envs changed (or the last rollout lost columns), rebuild the
+    rollout storage and the per-env histories/GRU state and call env.reset();
+ 2. collect num_steps_per_env steps (InferencePolicy samples, PriorPPO records);
+ 3. drop the columns whose env.valid_mask is False, compute GAE, run the PPO + estimator update;
+ 4. progress line, TensorBoard scalars, `on_iteration(stats)`, checkpoint every save_interval.
+
+`on_estimates(env_ids, height_scan_hat)` is called during collection (at most every
+`estimates_interval_s`) with numpy arrays: env_ids (n,) int64, height_scan_hat (n, 187) float32,
+for the envs in `estimate_env_ids` (learner-side indices, settable at any time).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from collections import defaultdict, deque
+from collections.abc import Callable, Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+from prior_common.config.learner import LearnerConfig
+
+from .actor_critic import PriorActor, PriorCritic
+from .checkpoint import CHECKPOINT_FORMAT, LATEST, atomic_save, load_checkpoint
+from .obs_layout import ObsDims
+from .policy import InferencePolicy
+from .ppo import PriorPPO
+from .storage import PriorRolloutStorage
+
+IterationCallback = Callable[[dict[str, Any]], None]
+EstimatesCallback = Callable[[np.ndarray, np.ndarray], None]
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def as_tensordict(obs: Any) -> TensorDict:
+    """The env's observation (a TensorDict, or a dict of arrays) as a float TensorDict on its device."""
+    if isinstance(obs, TensorDict):
+        return obs
+    tensors = {k: torch.as_tensor(v) for k, v in obs.items()}
+    return TensorDict(tensors, batch_size=[next(iter(tensors.values())).shape[0]])
+
+
+class RolloutLog:
+    """Mean over a rollout of every scalar in extras["log"] (NaN/None entries skipped)."""
+
+    def __init__(self) -> None:
+        self.sums: dict[str, float] = defaultdict(float)
+        self.counts: dict[str, int] = defaultdict(int)
+
+    def add(self, log: Mapping[str, Any] | None) -> None:
+        for name, value in (log or {}).items():
+            if isinstance(value, torch.Tensor):
+                value = value.float().mean().item()
+            try:
+                value = float(value)
+            except (TypeError, ValueError):
+                continue
+            if math.isfinite(value):
+                self.sums[name] += value
+                self.counts[name] += 1
+
+    def means(self) -> dict[str, float]:
+        return {name: self.sums[name] / self.counts[name] for name in self.sums}
+
+
+class LearnerRunner:
+    """Train PRIOR on an rsl-rl VecEnv (LocalVecEnv in-process or RemoteVecEnv over Zenoh).
+
+    runner = LearnerRunner(env, cfg.learner, out_dir="runs/x", config_json=cfg.model_dump_json(),
+                           on_iteration=publish_status, on_estimates=publish_estimates)
+    runner.load(find_checkpoint("runs/x"))   # optional: resume
+    runner.learn()                            # until cfg.max_iterations, or learn(k) for k more
+    """
+
+    def __init__(self, env: Any, cfg: LearnerConfig, out_dir: str | Path | None = None, *,
+                 config_json: str | None = None, on_iteration: IterationCallback | None = None,
+                 on_estimates: EstimatesCallback | None = None, estimate_env_ids: Iterable[int] = (0,),
+                 estimates_interval_s: float = 0.1, print_progress: bool = True,
+                 wait_for_envs_s: float = 0.5) -> None:
+        self.env = env
+        self.cfg = cfg
+        self.out_dir = Path(out_dir) if out_dir is not None else None
+        self.config_json = config_json or "{}"
+        self.on_iteration = on_iteration
+        self.on_estimates = on_estimates
+        self.estimate_env_ids = list(estimate_env_ids)
+        self.estimates_interval_s = estimates_interval_s
+        self.print_progress = print_progress
+        self.wait_for_envs_s = wait_for_envs_s
+        self.device = resolve_device(cfg.device)
+        if cfg.num_threads:
+            torch.set_num_threads(cfg.num_threads)
+        torch.manual_seed(cfg.seed)
+
+        self._wait_for_envs()
+        obs = as_tensordict(env.get_observations())
+        self.dims = ObsDims.from_observations(obs, cfg.use_depth, int(getattr(env, "num_actions", 12)))
+        self.actor = PriorActor(self.dims, cfg).to(self.device)
+        self.critic = PriorCritic(self.dims, cfg).to(self.device)
+        self.num_envs = int(env.num_envs)
+        storage, policy = self._rollout_buffers(self.num_envs)
+        self.alg = PriorPPO(self.actor, self.critic, storage, policy, cfg, self.device)
+        self.iteration = 0
+        self._obs = obs
+        self._columns_lost = False
+        self._writer: Any = None
+        self._last_estimates_time = 0.0
+        self._callback_errors: set[str] = set()
+        self._reset_episode_tracking()
+
+    # ---- public API ----------------------------------------------------------------------------
+    @property
+    def policy(self) -> InferencePolicy:
+        return self.alg.policy
+
+    def learn(self, num_iterations: int | None = None) -> None:
+        """Run `num_iterations` more iterations (default: until cfg.max_iterations in total)."""
+        stop = self.cfg.max_iterations if num_iterations is None else self.iteration + num_iterations
+        self.alg.train_mode()
+        obs = self._obs
+        while self.iteration < stop:
+            if self._sync_membership():
+                obs = self._reset_env()
+            obs, stats = self._iteration(obs)
+            self._report(stats)
+            if self.out_dir is not None and (self.iteration % self.cfg.save_interval == 0 or self.iteration == stop):
+                self.save()
+        self._obs = obs
+        if self._writer is not None:
+            self._writer.flush()
+
+    def save(self, path: str | Path | None = None) -> Path:
+        """Atomic checkpoint; by default <out_dir>/checkpoints/model_<iteration>.pt and latest.pt."""
+        ckpt = self.alg.save()
+        ckpt.update(format=CHECKPOINT_FORMAT, iteration=self.iteration, learning_rate=float(self.alg.learning_rate),
+                    learner_config=self.cfg.model_dump_json(), config=self.config_json,
+                    obs_dims=self.dims.to_json(), torch_rng_state=torch.get_rng_state())
+        if path is not None:
+            return atomic_save(ckpt, path)
+        assert self.out_dir is not None, "no out_dir: pass a path"
+        folder = self.out_dir / "checkpoints"
+        written = atomic_save(ckpt, folder / f"model_{self.iteration:06d}.pt")
+        atomic_save(ckpt, folder / LATEST)
+        config_file = self.out_dir / "config.json"
+        if not config_file.exists():
+            config_file.write_text(json.dumps({"learner": json.loads(ckpt["learner_config"]),
+                                               "config": json.loads(self.config_json)}, indent=2))
+        return written
+
+    def load(self, path: str | Path) -> int:
+        """Restore models, optimiser, learning rate, RNG and the iteration count; returns the iteration."""
+        ckpt = load_checkpoint(path, map_location=self.device)
+        if ObsDims.from_json(ckpt["obs_dims"]) != self.dims:
+            raise ValueError(f"checkpoint was trained on {ckpt['obs_dims']}, this env gives {self.dims.to_json()}")
+        self.alg.load(ckpt, None, strict=True)
+        self.alg.learning_rate = float(ckpt["learning_rate"])
+        for group in self.alg.optimizer.param_groups:
+            group["lr"] = self.alg.learning_rate
+        torch.set_rng_state(ckpt["torch_rng_state"].cpu())
+        self.iteration = int(ckpt["iteration"])
+        return self.iteration
+
+    # ---- one iteration ---------------------------------------------------------------------------
+    def _iteration(self, obs: TensorDict) -> tuple[TensorDict, dict[str, Any]]:
+        start = time.perf_counter()
+        env_log = RolloutLog()
+        step_reward_sum = 0.0
+        env_device = getattr(self.env, "device", "cpu")
+        with torch.no_grad():
+            for _ in range(self.cfg.num_steps_per_env):
+                actions = self.alg.act(obs)
+                obs, rewards, dones, extras = self.env.step(actions.to(env_device))
+                obs = as_tensordict(obs)
+                self.alg.process_env_step(obs, rewards, dones, extras)
+                step_reward_sum += float(rewards.float().mean())
+                self._track_episodes(rewards, dones)
+                env_log.add(extras.get("log"))
+                self._publish_estimates()
+            last_obs = obs
+            valid = getattr(self.env, "valid_mask", None)
+            if valid is not None and not bool(torch.as_tensor(valid).all()):
+                columns = torch.as_tensor(valid).bool().nonzero().squeeze(-1).cpu()
+                self.alg.storage.keep_columns(columns)
+                last_obs = obs[columns.to(obs.device)]
+                self._columns_lost = True
+            self.alg.compute_returns(last_obs)
+        collected = time.perf_counter()
+        num_samples = self.alg.storage.num_envs * self.cfg.num_steps_per_env
+        losses = self.alg.update()
+        done = time.perf_counter()
+        self.iteration += 1
+        env_means = env_log.means()
+        stats: dict[str, Any] = {
+            "iteration": self.iteration,
+            "num_envs": self.num_envs,
+            "samples": num_samples,
+            "steps_per_s": num_samples / max(done - start, 1e-9),
+            "collection_s": collected - start,
+            "update_s": done - collected,
+            "mean_reward": float(np.mean(self._episode_returns)) if self._episode_returns else float("nan"),
+            "mean_episode_length": float(np.mean(self._episode_lengths)) if self._episode_lengths else float("nan"),
+            "mean_step_reward": step_reward_sum / self.cfg.num_steps_per_env,
+            "terrain_level": env_means.get("terrain/level", float("nan")),
+            "terrain_levels": {k.removeprefix("terrain/level/"): v for k, v in env_means.items()
+                               if k.startswith("terrain/level/")},
+            "losses": losses,
+            "env_log": env_means,
+        }
+        return obs, stats
+
+    # ---- membership ------------------------------------------------------------------------------
+    def _wait_for_envs(self) -> None:
+        announced = False
+        while int(getattr(self.env, "num_envs", 0)) == 0:
+            if not announced:
+                print("[learner] waiting for sim servers ...", flush=True)
+                announced = True
+            time.sleep(self.wait_for_envs_s)
+            sync = getattr(self.env, "sync_membership", None)
+            if callable(sync):
+                sync()
+
+    def _sync_membership(self) -> bool:
+        sync = getattr(self.env, "sync_membership", None)
+        changed = bool(sync()) if callable(sync) else False
+        if int(self.env.num_envs) == 0:
+            self._wait_for_envs()
+            changed = True
+        changed = changed or int(self.env.num_envs) != self.num_envs or self._columns_lost
+        if changed:
+            self.num_envs = int(self.env.num_envs)
+            self.alg.storage, self.alg.policy = self._rollout_buffers(self.num_envs)
+            self._columns_lost = False
+            self._reset_episode_tracking()
+        return changed
+
+    def _reset_env(self) -> TensorDict:
+        reset = getattr(self.env, "reset", None)
+        out = reset() if callable(reset) else None
+        if isinstance(out, tuple):
+            out = out[0]
+        obs = as_tensordict(out) if out is not None else as_tensordict(self.env.get_observations())
+        if ObsDims.from_observations(obs, self.cfg.use_depth, self.dims.num_actions) != self.dims:
+            raise ValueError("the env's observation sizes changed; servers with another config joined?")
+        return obs
+
+    def _rollout_buffers(self, num_envs: int) -> tuple[PriorRolloutStorage, InferencePolicy]:
+        storage = PriorRolloutStorage(num_envs, self.cfg.num_steps_per_env, self.dims,
+                                      self.cfg.proprio_history_length, self.cfg.depth_history_length,
+                                      self.cfg.estimator.gru_dim, self.cfg.use_depth, device="cpu")
+        policy = InferencePolicy(self.actor, num_envs, self.device, self.cfg.precision)
+        return storage, policy
+
+    # ---- bookkeeping and reporting ---------------------------------------------------------------
+    def _reset_episode_tracking(self) -> None:
+        self._current_return = torch.zeros(self.num_envs)
+        self._current_length = torch.zeros(self.num_envs)
+        if not hasattr(self, "_episode_returns"):
+            self._episode_returns: deque[float] = deque(maxlen=100)
+            self._episode_lengths: deque[float] = deque(maxlen=100)
+
+    def _track_episodes(self, rewards: torch.Tensor, dones: torch.Tensor) -> None:
+        self._current_return += rewards.float().cpu().reshape(-1)
+        self._current_length += 1
+        done = dones.cpu().reshape(-1).bool()
+        if bool(done.any()):
+            self._episode_returns.extend(self._current_return[done].tolist())
+            self._episode_lengths.extend(self._current_length[done].tolist())
+            self._current_return[done] = 0.0
+            self._current_length[done] = 0.0
+
+    def _publish_estimates(self) -> None:
+        if self.on_estimates is None:
+            return
+        now = time.monotonic()
+        if now - self._last_estimates_time < self.estimates_interval_s:
+            return
+        self._last_estimates_time = now
+        env_ids = [i for i in self.estimate_env_ids if 0 <= i < self.num_envs]
+        if not env_ids:
+            return
+        height_scan_hat = self.policy.height_scan_estimate(env_ids)
+        if height_scan_hat is None:
+            return
+        self._call("on_estimates", self.on_estimates, np.asarray(env_ids, dtype=np.int64),
+                   height_scan_hat.float().cpu().numpy().astype(np.float32))
+
+    def _call(self, name: str, callback: Callable, *args: Any) -> None:
+        try:
+            callback(*args)
+        except Exception as error:  # a publishing failure must not stop training
+            if name not in self._callback_errors:
+                self._callback_errors.add(name)
+                print(f"[learner] {name} callback failed (reported once): {error!r}", file=sys.stderr, flush=True)
+
+    def _report(self, stats: dict[str, Any]) -> None:
+        losses = stats["losses"]
+        if self.print_progress:
+            print(f"[learner] it {stats['iteration']:>6d}/{self.cfg.max_iterations} | {stats['num_envs']} envs "
+                  f"| {stats['steps_per_s']:8.0f} steps/s | reward {stats['mean_reward']:8.3f} "
+                  f"(per step {stats['mean_step_reward']:.4f}) | ep len {stats['mean_episode_length']:7.1f} "
+                  f"| terrain {stats['terrain_level']:5.2f} | collect {stats['collection_s']:6.2f} s "
+                  f"update {stats['update_s']:6.2f} s | est {losses.get('estimator/total', float('nan')):.4f} "
+                  f"kl {losses.get('kl', float('nan')):.4f} lr {losses['learning_rate']:.1e} "
+                  f"std {losses['action_std']:.3f}", flush=True)
+        writer = self._tensorboard()
+        if writer is not None:
+            it = stats["iteration"]
+            for name, value in stats["env_log"].items():
+                writer.add_scalar(name, value, it)
+            for name in ("surrogate", "value", "entropy"):
+                writer.add_scalar(f"loss/{name}", losses[name], it)
+            for name, value in losses.items():
+                if name.startswith("estimator/"):
+                    writer.add_scalar(name, value, it)
+            writer.add_scalar("policy/kl", losses["kl"], it)
+            writer.add_scalar("policy/learning_rate", losses["learning_rate"], it)
+            writer.add_scalar("policy/action_std", losses["action_std"], it)
+            for name in ("mean_reward", "mean_episode_length", "mean_step_reward"):
+                if math.isfinite(stats[name]):
+                    writer.add_scalar(f"train/{name}", stats[name], it)
+            for name in ("steps_per_s", "collection_s", "update_s", "num_envs"):
+                writer.add_scalar(f"perf/{name}", stats[name], it)
+        if self.on_iteration is not None:
+            self._call("on_iteration", self.on_iteration, stats)
+
+    def _tensorboard(self) -> Any:
+        if self.out_dir is None:
+            return None
+        if self._writer is None:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self._writer = SummaryWriter(log_dir=str(self.out_dir / "tensorboard"), purge_step=self.iteration)
+        return self._writer
+
+    def close(self) -> None:
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None

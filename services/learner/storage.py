@@ -1,0 +1,185 @@
+"""Rollout storage that keeps each observation frame once (paper §III-C, "Heterogeneous Observation
+Buffer Management": the buffer lives in host memory and stacks are formed by indexing).
+
+rsl-rl's RolloutStorage holds actions, rewards, dones, values, log-probs, distribution parameters,
+returns and advantages (its GAE in PPO.compute_returns works on them unchanged) and, in its
+`observations` TensorDict, the per-step vectors: phase, height_scan, base_lin_vel and the
+estimator targets next_proprio_clean / next_valid.
+
+On top of it, this subclass keeps:
+- `proprio_frames` (H1 - 1 + T, N, 45) fp32 and `depth_frames` (H2 - 1 + T, N, H, W) fp16: one frame
+  per step plus the last H - 1 frames of the previous rollout; H1/H2 stacks are built by index at
+  update time (history.py), episode boundaries included;
+- `initial_hidden` (1, N, G): the GRU state entering step 0 only. rsl-rl saves the state at every
+  step, but the GRU state is zeroed on done, so every later trajectory start is zero.
+
+`recurrent_mini_batch_generator` overrides rsl-rl's because that one pads the whole observation
+TensorDict (depth included) and reads per-step hidden states. It yields the same
+`RolloutStorage.Batch` (all T steps of a group of env columns, trajectory masks in rsl-rl's layout
+and the hidden state at each trajectory start) with observations unpadded [T, n], since the
+estimator encodes frames unpadded and pads only the GRU input (estimator.sequence).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Generator
+
+import torch
+from rsl_rl.storage import RolloutStorage
+from rsl_rl.utils import split_and_pad_trajectories
+from tensordict import TensorDict
+
+from .estimator import NEXT_PROPRIO, NEXT_VALID
+from .history import episode_starts, gather_history, history_index
+from .obs_layout import (BASE_LIN_VEL, DEPTH, DEPTH_HISTORY, HEIGHT_SCAN, PHASE, PROPRIO, PROPRIO_HISTORY,
+                         ObsDims)
+
+DEPTH_STORAGE_DTYPE = torch.float16  # depth is normalised to [0, 1]: fp16 keeps ~5e-4 resolution
+VECTOR_KEYS = (PHASE, HEIGHT_SCAN, BASE_LIN_VEL, NEXT_PROPRIO, NEXT_VALID)
+
+
+class PriorRolloutStorage(RolloutStorage):
+    def __init__(self, num_envs: int, num_steps: int, dims: ObsDims, proprio_history_length: int,
+                 depth_history_length: int, gru_dim: int, use_depth: bool, device: str = "cpu") -> None:
+        sizes = {PHASE: dims.phase, HEIGHT_SCAN: dims.height_scan, BASE_LIN_VEL: dims.base_lin_vel,
+                 NEXT_PROPRIO: dims.proprio, NEXT_VALID: 1}
+        template = TensorDict({k: torch.zeros(num_envs, d) for k, d in sizes.items()}, batch_size=[num_envs])
+        super().__init__("rl", num_envs, num_steps, template, [dims.num_actions], device)
+        self.proprio_history_length = proprio_history_length
+        self.depth_history_length = depth_history_length
+        self.proprio_frames = torch.zeros(proprio_history_length - 1 + num_steps, num_envs, dims.proprio,
+                                          device=device)
+        self.depth_frames: torch.Tensor | None = None
+        if use_depth:
+            assert dims.depth is not None
+            self.depth_frames = torch.zeros(depth_history_length - 1 + num_steps, num_envs, *dims.depth,
+                                            dtype=DEPTH_STORAGE_DTYPE, device=device)
+        # Rollout step (<= 0) at which the episode running at step 0 began; 0 = step 0 is a first frame.
+        self.episode_start_carry = torch.zeros(num_envs, dtype=torch.long, device=device)
+        self.initial_hidden = torch.zeros(1, num_envs, gru_dim, device=device)
+        # Gaussian (mean, std), allocated now (rsl-rl would on the first transition) so sizes are known.
+        self.distribution_params = tuple(torch.zeros(num_steps, num_envs, dims.num_actions, device=device)
+                                         for _ in range(2))
+
+    # ---- writing -------------------------------------------------------------------------------
+    def add_transition(self, transition: RolloutStorage.Transition) -> None:
+        """`transition.observations` holds proprio, phase, height_scan, base_lin_vel, next_proprio_clean,
+        next_valid and (with depth) depth, for this step."""
+        obs = transition.observations
+        assert obs is not None
+        t = self.step
+        if t >= self.num_transitions_per_env:
+            raise OverflowError("rollout storage is full; call clear() first")
+        self.proprio_frames[self.proprio_history_length - 1 + t].copy_(obs[PROPRIO])
+        if self.depth_frames is not None:
+            self.depth_frames[self.depth_history_length - 1 + t].copy_(obs[DEPTH])
+        transition.observations = obs.select(*VECTOR_KEYS)
+        super().add_transition(transition)
+
+    def _save_hidden_states(self, hidden_states: tuple) -> None:
+        actor_hidden = hidden_states[0]
+        if self.step == 0 and actor_hidden is not None:
+            self.initial_hidden.copy_(actor_hidden)
+
+    def clear(self) -> None:
+        """Start the next rollout, carrying the last H - 1 frames and the episode starts over."""
+        steps = self.num_transitions_per_env
+        if self.step == steps:
+            starts = self.episode_starts()
+            longest_prefix = max(self.proprio_history_length, self.depth_history_length) - 1
+            last_done = self.dones[-1, :, 0].bool()
+            carried = (starts[-1] - steps).clamp_min(-longest_prefix)
+            self.episode_start_carry = torch.where(last_done, torch.zeros_like(carried), carried)
+            for frames in (self.proprio_frames, self.depth_frames):
+                if frames is not None and frames.shape[0] > steps:
+                    frames[: frames.shape[0] - steps] = frames[steps:].clone()
+        super().clear()
+
+    def keep_columns(self, columns: torch.Tensor) -> None:
+        """Drop env columns from this rollout (envs whose server died): only `columns` are updated on."""
+        columns = columns.to(self.device)
+        for name in ("rewards", "actions", "dones", "values", "actions_log_prob", "returns", "advantages",
+                     "proprio_frames", "depth_frames", "initial_hidden"):
+            value = getattr(self, name)
+            if value is not None:
+                setattr(self, name, value[:, :, columns] if name == "initial_hidden" else value[:, columns])
+        self.observations = self.observations[:, columns]
+        if self.distribution_params is not None:
+            self.distribution_params = tuple(p[:, columns] for p in self.distribution_params)
+        self.episode_start_carry = self.episode_start_carry[columns]
+        self.num_envs = int(columns.numel())
+
+    # ---- reading -------------------------------------------------------------------------------
+    def episode_starts(self) -> torch.Tensor:
+        return episode_starts(self.dones[..., 0].bool(), self.episode_start_carry)
+
+    def history_stacks(self, columns: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """proprio_history (T, n, H1, 45) and depth_history (T, n, H2, H, W) (fp32) of env `columns`."""
+        if columns is None:
+            columns = torch.arange(self.num_envs, device=self.device)
+        starts = self.episode_starts()
+        stacks = {PROPRIO_HISTORY: gather_history(self.proprio_frames,
+                                                  history_index(starts, self.proprio_history_length), columns)}
+        if self.depth_frames is not None:
+            index = history_index(starts, self.depth_history_length)
+            stacks[DEPTH_HISTORY] = gather_history(self.depth_frames, index, columns).float()
+        return stacks
+
+    def recurrent_mini_batch_generator(self, num_mini_batches: int,
+                                       num_epochs: int = 8) -> Generator[RolloutStorage.Batch, None, None]:
+        """Mini-batches of whole env columns (all T steps), a fresh column shuffle every epoch."""
+        starts = self.episode_starts()
+        proprio_index = history_index(starts, self.proprio_history_length)
+        depth_index = history_index(starts, self.depth_history_length) if self.depth_frames is not None else None
+        num_mini_batches = min(num_mini_batches, self.num_envs)
+        for _ in range(num_epochs):
+            for columns in torch.tensor_split(torch.randperm(self.num_envs, device=self.device), num_mini_batches):
+                yield self._column_batch(columns, proprio_index, depth_index)
+
+    def _column_batch(self, columns: torch.Tensor, proprio_index: torch.Tensor,
+                      depth_index: torch.Tensor | None) -> RolloutStorage.Batch:
+        obs = self.observations[:, columns]
+        obs[PROPRIO_HISTORY] = gather_history(self.proprio_frames, proprio_index, columns)
+        obs[PROPRIO] = self.proprio_frames[self.proprio_history_length - 1:, columns]
+        if depth_index is not None:
+            assert self.depth_frames is not None
+            obs[DEPTH_HISTORY] = gather_history(self.depth_frames, depth_index, columns).float()
+        dones = self.dones[:, columns]
+        _, masks = split_and_pad_trajectories(dones.float(), dones)
+        # Trajectories are ordered env-major; each env's first one starts from the stored state, the
+        # others right after a done, from zeros.
+        ends = dones[..., 0].bool().clone()
+        ends[-1] = True
+        per_env = ends.sum(dim=0)
+        first = torch.cumsum(per_env, dim=0) - per_env
+        hidden = self.initial_hidden.new_zeros(1, masks.shape[1], self.initial_hidden.shape[-1])
+        hidden[:, first] = self.initial_hidden[:, columns]
+        assert self.distribution_params is not None
+        return RolloutStorage.Batch(
+            observations=obs,  # type: ignore[arg-type]
+            actions=self.actions[:, columns],
+            values=self.values[:, columns],
+            advantages=self.advantages[:, columns],
+            returns=self.returns[:, columns],
+            old_actions_log_prob=self.actions_log_prob[:, columns],
+            old_distribution_params=tuple(p[:, columns] for p in self.distribution_params),
+            hidden_states=(hidden, None),
+            masks=masks,
+        )
+
+    # ---- accounting ----------------------------------------------------------------------------
+    def nbytes_by_buffer(self) -> dict[str, int]:
+        """Bytes held per buffer (distribution params counted once the first transition is in)."""
+        sizes = {k: v.numel() * v.element_size() for k, v in self.observations.items()}
+        for name in ("rewards", "actions", "dones", "values", "actions_log_prob", "returns", "advantages",
+                     "proprio_frames", "depth_frames", "initial_hidden", "episode_start_carry"):
+            value = getattr(self, name)
+            if value is not None:
+                sizes[name] = value.numel() * value.element_size()
+        for i, p in enumerate(self.distribution_params or ()):
+            sizes[f"distribution_param_{i}"] = p.numel() * p.element_size()
+        return sizes
+
+    def bytes_per_sample(self) -> float:
+        """Stored bytes per env step (frame prefix and GRU state amortised over the rollout)."""
+        return sum(self.nbytes_by_buffer().values()) / (self.num_envs * self.num_transitions_per_env)
