@@ -28,7 +28,8 @@ def register(sub) -> None:
             if err.name and name.startswith(err.name):
                 continue
             raise
-        module.register_bench(b)
+        if hasattr(module, "register_bench"):
+            module.register_bench(b)
 
 
 def cmd_sim(args) -> int:

@@ -19,6 +19,7 @@ COMMAND_MODULES = (
     "services.learner.cli",  # learner | export | policy-server
     "services.learner.evaluation.cli",  # eval | curves | ablate | study
     "services.viewer.cli",  # viewer
+    "prior_cli.train",  # train (in-process)
     "prior_cli.up",  # up
 )
 
@@ -33,7 +34,8 @@ def build_parser() -> argparse.ArgumentParser:
             if err.name and name.startswith(err.name):
                 continue  # an optional part that is not installed (e.g. the viewer without viser)
             raise
-        module.register(sub)
+        if hasattr(module, "register"):
+            module.register(sub)
     return parser
 
 

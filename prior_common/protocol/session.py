@@ -23,8 +23,8 @@ ENV_CONFIG = "PRIOR_ZENOH_CONFIG"
 MODES = ("router", "client", "peer")
 
 
-def _endpoints(value: str | Sequence[str] | None, env_var: str) -> list[str] | None:
-    if value is None:
+def _endpoints(value: str | Sequence[str] | None, env_var: str | None) -> list[str] | None:
+    if value is None and env_var:
         value = os.environ.get(env_var) or None
     if value is None:
         return None
@@ -46,7 +46,8 @@ def build_config(
     connect / listen: endpoints (a list or a comma-separated string) or None for the
     environment variable, else the default (router listens on 127.0.0.1:7447, client connects
     to it, peer listens on an ephemeral 127.0.0.1 port). config_file: a Zenoh json5 config to
-    start from (None: $PRIOR_ZENOH_CONFIG if set). lease_ms: link lease (how soon a silent
+    start from (None: $PRIOR_ZENOH_CONFIG if set); a router reads only $PRIOR_ZENOH_LISTEN,
+    a client only $PRIOR_ZENOH_CONNECT. lease_ms: link lease (how soon a silent
     peer counts as gone). connect_timeout_s: how long a client keeps trying to reach a router
     at open (-1: forever).
     """
@@ -57,8 +58,10 @@ def build_config(
     config.insert_json5("mode", json.dumps(mode))
     config.insert_json5("scouting/multicast/enabled", "false")
 
-    connect_eps = _endpoints(connect, ENV_CONNECT)
-    listen_eps = _endpoints(listen, ENV_LISTEN)
+    # A router does not read $PRIOR_ZENOH_CONNECT (it would dial itself when a launcher sets it
+    # for its clients); a client does not read $PRIOR_ZENOH_LISTEN.
+    connect_eps = _endpoints(connect, ENV_CONNECT if mode != "router" else None)
+    listen_eps = _endpoints(listen, ENV_LISTEN if mode != "client" else None)
     if mode == "router":
         listen_eps = listen_eps if listen_eps is not None else [DEFAULT_ENDPOINT]
     elif mode == "client":

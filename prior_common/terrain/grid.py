@@ -11,7 +11,7 @@ import dataclasses
 import numpy as np
 
 from prior_common.terrain.config import TerrainConfig
-from prior_common.terrain.geometry import distance_to_edges, edge_distance, heights_from_boxes, pad_edges
+from prior_common.terrain.geometry import EDGE_COLUMNS, distance_to_edges, edge_distance, heights_from_boxes, pad_edges
 from prior_common.terrain.tiles import GENERATORS, Tile
 
 __all__ = ["TerrainGrid", "split_by_weight", "edge_distance", "distance_to_edges"]
@@ -50,8 +50,8 @@ class TerrainGrid:
         self.box_pos = np.stack([t.box_pos for t in tiles]).reshape(*shape, cfg.max_boxes, 3)
         self.box_size = np.stack([t.box_size for t in tiles]).reshape(*shape, cfg.max_boxes, 3)
         self.spawn_z = np.array([t.spawn_z for t in tiles]).reshape(shape)
-        self.max_edges = max(len(t.edges) for t in tiles)
-        self.edge_table = pad_edges([t.edges for t in tiles], self.max_edges).reshape(*shape, self.max_edges, -1)
+        self.max_edges = max(1, max(len(t.edges) for t in tiles))  # one NaN row on a plane-only grid
+        self.edge_table = pad_edges([t.edges for t in tiles], self.max_edges).reshape(*shape, self.max_edges, EDGE_COLUMNS)
 
     def difficulty(self, row: int) -> float:
         return row / (self.rows - 1) if self.rows > 1 else 0.0

@@ -27,6 +27,7 @@ from tensordict import TensorDict
 
 from prior_common.protocol import keys
 from prior_common.protocol.codec import Limits, ProtocolError, pack, unpack
+from services.learner.vec_env import log_scalars, obs_to_tensordict
 from prior_common.protocol.messages import (
     NUM_ACTIONS,
     ErrorReply,
@@ -105,7 +106,7 @@ class RemoteVecEnv(VecEnv):
         self.max_episode_length = 1
         self.cfg: dict[str, Any] = {}
         self.members: list[Member] = []
-        self.valid_mask = torch.ones(0, dtype=torch.bool)
+        self.valid_mask = torch.ones(0, dtype=torch.bool, device=self.device)
         self.episode_length_buf = torch.zeros(0, dtype=torch.long, device=self.device)
         self.stats = TransportStats()
         self._spec: dict | None = None  # observation spec every member must share
@@ -144,8 +145,10 @@ class RemoteVecEnv(VecEnv):
 
     def sync_membership(self) -> bool:
         """Apply membership changes (call at an iteration boundary). Returns True when the set of
-        servers changed; then num_envs and the column layout may differ and reset() is due."""
+        servers changed or a member was dropped since the last sync (it may rejoin at once, reset,
+        when it is still alive); then num_envs and the column layout may differ and reset() is due."""
         before = [m.server_id for m in self.members]
+        lost = any(not m.alive for m in self.members)
         live = self.live_servers()
         with self._lock:
             self._left.clear()
@@ -160,12 +163,12 @@ class RemoteVecEnv(VecEnv):
             self.members.extend(self._join(joiners))
         self._layout()
         after = [m.server_id for m in self.members]
-        changed = after != before
-        if changed:
+        if after != before or lost:
             gone, new = sorted(set(before) - set(after)), sorted(set(after) - set(before))
-            log.warning("membership: %d server(s), %d envs (joined: %s; left: %s)", len(after), self.num_envs,
-                        ", ".join(new) or "-", ", ".join(gone) or "-")
-        return changed
+            (log.warning if gone or lost else log.info)(
+                "membership: %d server(s), %d envs (joined: %s; left: %s)", len(after), self.num_envs,
+                ", ".join(new) or "-", ", ".join(gone) or "-")
+        return after != before or lost
 
     def _join(self, server_ids: list[str]) -> list[Member]:
         infos = self._query_all([(sid, keys.sim_info(sid), pack(InfoRequest().to_wire())) for sid in server_ids],
@@ -202,7 +205,7 @@ class RemoteVecEnv(VecEnv):
             m.start = start
             start += m.num_envs
         self.num_envs = start
-        self.valid_mask = torch.ones(start, dtype=torch.bool)
+        self.valid_mask = torch.ones(start, dtype=torch.bool, device=self.device)
         self.episode_length_buf = torch.zeros(start, dtype=torch.long, device=self.device)
         if self.members:
             first = self.members[0].info
@@ -334,7 +337,7 @@ class RemoteVecEnv(VecEnv):
         dones_t = torch.from_numpy(dones).to(self.device)
         self.episode_length_buf += 1
         self.episode_length_buf[dones_t] = 0
-        extras = {"time_outs": torch.from_numpy(truncated).to(self.device), "log": merge_logs(logs)}
+        extras = {"time_outs": torch.from_numpy(truncated).to(self.device), "log": log_scalars(merge_logs(logs))}
         t3 = time.perf_counter()
 
         s = self.stats
@@ -356,9 +359,9 @@ class RemoteVecEnv(VecEnv):
             parts = [m.obs[name] if m.alive and m.obs else np.zeros((m.num_envs, *shape), np.float32)
                      for m in self.members]
             arrays[name] = np.concatenate(parts) if parts else np.zeros((0, *shape), np.float32)
-        tensors = {k: torch.from_numpy(np.ascontiguousarray(v, dtype=np.float32)).to(self.device)
-                   for k, v in arrays.items()}
-        return TensorDict(tensors, batch_size=[n], device=self.device)
+        if not arrays:
+            return TensorDict({}, batch_size=[n], device=self.device)
+        return obs_to_tensordict(arrays, self.device)
 
     def reset_stats(self) -> TransportStats:
         stats, self.stats = self.stats, TransportStats()

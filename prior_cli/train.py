@@ -1,0 +1,37 @@
+"""`prior train`: the learner and its envs in one process (no Zenoh) — the fastest path on a
+single machine, and the one the shipped policies were trained with. Same runner, same
+checkpoints as `prior learner`."""
+
+from __future__ import annotations
+
+from prior_cli.common import add_preset_args, load_config
+
+
+def register(sub) -> None:
+    p = sub.add_parser("train", help="train in-process (env + learner in one process)")
+    p.add_argument("--out", required=True, help="run folder: checkpoints/, TensorBoard events, config.json")
+    p.add_argument("--iterations", type=int, default=None, help="stop after this many iterations in total")
+    p.add_argument("--resume", action="store_true", help="continue from <out>/checkpoints/latest.pt")
+    p.add_argument("--threads", type=int, default=None, help="MuJoCo threads (default: the preset's)")
+    add_preset_args(p, default="flat-blind")
+    p.set_defaults(func=cmd_train)
+
+
+def cmd_train(args) -> int:
+    from pathlib import Path
+
+    from prior_common.env import LocomotionEnv
+    from services.learner.checkpoint import LATEST
+    from services.learner.runner import LearnerRunner
+    from services.learner.vec_env import LocalVecEnv
+
+    cfg = load_config(args)
+    env = LocalVecEnv(LocomotionEnv(cfg, num_threads=args.threads))
+    runner = LearnerRunner(env, cfg.learner, out_dir=args.out, config_json=cfg.model_dump_json())
+    if args.resume:
+        latest = Path(args.out) / "checkpoints" / LATEST
+        print(f"[train] resuming from {latest} at iteration {runner.load(latest)}")
+    total = args.iterations if args.iterations is not None else cfg.learner.max_iterations
+    runner.learn(max(0, total - runner.iteration))
+    runner.close()
+    return 0

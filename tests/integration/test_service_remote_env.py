@@ -1,0 +1,153 @@
+"""RemoteVecEnv over real sim-server subprocesses on loopback Zenoh: concurrent stepping, the
+same observations as the in-process env, a server killed mid-rollout, a server that joins late."""
+
+import numpy as np
+import pytest
+import torch
+
+from prior_common.config import load_preset
+from prior_common.env import LocomotionEnv
+from services.learner.remote_env import RemoteVecEnv
+from services.learner.vec_env import LocalVecEnv
+from tests.sim_server.processes import LoopbackRouter, ServerProcess, SimClient, live_ids, start_servers, wait_until
+
+STEP_TIMEOUT_S = 10.0
+
+
+@pytest.fixture
+def loopback():
+    r = LoopbackRouter()
+    yield r
+    r.close()
+
+
+@pytest.fixture
+def servers(loopback):
+    started: list[ServerProcess] = []
+
+    def start(*ids: str, seeds: dict[str, int] | None = None) -> list[ServerProcess]:
+        new = []
+        for sid in ids:  # one process each, all building their envs at once
+            extra = ("--seed", str(seeds[sid])) if seeds else ()
+            new.append(ServerProcess(loopback.endpoint, sid, *extra, wait=False))
+        for s in new:
+            s.wait_ready()
+        started.extend(new)
+        assert wait_until(lambda: set(ids) <= live_ids(loopback.session))
+        return new
+
+    yield start
+    for s in started:
+        s.kill()
+
+
+def remote_env(loopback, n_servers: int) -> RemoteVecEnv:
+    env = RemoteVecEnv(loopback.session, step_timeout_s=STEP_TIMEOUT_S, min_servers=n_servers, wait_for_servers_s=20)
+    assert len(env.members) == n_servers
+    return env
+
+
+def test_two_servers_step_concurrently_with_the_local_env_observations(loopback, servers):
+    servers("a", "b", seeds={"a": 1, "b": 2})
+    env = remote_env(loopback, 2)
+    local = LocalVecEnv(LocomotionEnv(load_preset("cpu-small"), num_envs=4, num_threads=1, seed=2))
+    try:
+        assert env.num_envs == 8 and env.num_actions == 12 and [m.server_id for m in env.members] == ["a", "b"]
+        obs = env.reset()
+        ref = local.get_observations()
+        assert obs.batch_size == torch.Size([8]) and set(obs.keys()) == set(ref.keys())
+        for k in ref.keys():
+            assert obs[k].dtype == torch.float32 and obs[k].shape[1:] == ref[k].shape[1:]
+            tol = 0.5e-3 / 3.0 + 1e-6 if k == "depth" else 0.0  # depth travels as uint16 mm
+            torch.testing.assert_close(obs[k][4:], ref[k], atol=tol, rtol=0)  # server b == in-process, seed 2
+
+        rng = np.random.default_rng(0)
+        for _ in range(5):
+            actions = torch.from_numpy(rng.uniform(-1, 1, (8, 12)).astype(np.float32))
+            obs, rewards, dones, extras = env.step(actions)
+            ref_obs, ref_rewards, ref_dones, ref_extras = local.step(actions[4:])
+            torch.testing.assert_close(rewards[4:], ref_rewards)
+            torch.testing.assert_close(obs["proprio"][4:], ref_obs["proprio"])
+            assert torch.equal(dones[4:], ref_dones)
+        assert rewards.shape == (8,) and dones.dtype == torch.bool and extras["time_outs"].shape == (8,)
+        assert "/terrain/level" in extras["log"] and set(extras["log"]) == set(ref_extras["log"])
+        assert bool(env.valid_mask.all()) and env.episode_length_buf.shape == (8,)
+        assert env.sync_membership() is False and env.num_envs == 8
+        assert env.stats.steps == 5 and env.stats.bytes_received > 0
+    finally:
+        env.close()
+
+
+def test_killed_server_is_dropped_mid_rollout_and_removed_at_sync(loopback, servers):
+    a, b = servers("a", "b")
+    env = remote_env(loopback, 2)
+    try:
+        env.reset()
+        for _ in range(3):
+            env.step(torch.zeros(8, 12))
+        b.kill()
+        obs, rewards, dones, _ = env.step(torch.zeros(8, 12))  # b's reply never comes: dropped
+        for _ in range(2):
+            obs, rewards, dones, _ = env.step(torch.zeros(8, 12))
+        assert env.valid_mask.tolist() == [True] * 4 + [False] * 4
+        assert env.num_envs == 8  # the layout holds until the iteration boundary
+        assert float(obs["proprio"][4:].abs().sum()) == 0.0 and float(rewards[4:].abs().sum()) == 0.0
+        assert not bool(dones[4:].any())
+        assert float(obs["proprio"][:4].abs().sum()) > 0.0
+        assert env.sync_membership() is True
+        assert env.num_envs == 4 and [m.server_id for m in env.members] == ["a"] and bool(env.valid_mask.all())
+        obs = env.reset()
+        obs, _, _, _ = env.step(torch.zeros(4, 12))
+        assert obs.batch_size == torch.Size([4])
+    finally:
+        env.close()
+
+
+def test_cleanly_stopped_server_leaves_by_liveliness(loopback, servers):
+    a, b = servers("a", "b")
+    env = remote_env(loopback, 2)
+    try:
+        env.reset()
+        assert b.stop() == 0  # SIGTERM: the server withdraws its token and exits 0
+        assert wait_until(lambda: "b" not in live_ids(loopback.session))
+        env.step(torch.zeros(8, 12))
+        assert env.valid_mask.tolist() == [True] * 4 + [False] * 4
+        assert env.sync_membership() is True and env.num_envs == 4
+    finally:
+        env.close()
+
+
+def test_late_server_joins_at_the_next_sync_only(loopback, servers):
+    servers("a")
+    env = remote_env(loopback, 1)
+    try:
+        env.reset()
+        env.step(torch.zeros(4, 12))
+        servers("late")
+        env.step(torch.zeros(4, 12))  # mid-rollout: membership is unchanged
+        assert env.num_envs == 4
+        assert env.sync_membership() is True
+        assert env.num_envs == 8 and [m.server_id for m in env.members] == ["a", "late"]
+        obs = env.reset()
+        obs, rewards, _, _ = env.step(torch.zeros(8, 12))
+        assert obs.batch_size == torch.Size([8]) and bool(env.valid_mask.all())
+        assert float(obs["proprio"][4:].abs().sum()) > 0.0
+    finally:
+        env.close()
+
+
+def test_server_reset_by_someone_else_is_dropped_then_rejoins(loopback, servers):
+    servers("a")
+    env = remote_env(loopback, 1)
+    try:
+        env.reset()
+        env.step(torch.zeros(4, 12))
+        SimClient(loopback.session, "a").reset()  # its counter goes back to 0: our next step is refused
+        env.step(torch.zeros(4, 12))
+        assert not bool(env.valid_mask.any())
+        assert env.sync_membership() is True  # still alive: it rejoins, reset
+        assert env.num_envs == 4 and bool(env.valid_mask.all())
+        env.step(torch.zeros(4, 12))
+        assert bool(env.valid_mask.all())
+    finally:
+        env.close()
