@@ -20,6 +20,7 @@ COMMAND_MODULES = (
     "services.learner.evaluation.cli",  # eval | curves | ablate | study
     "services.viewer.cli",  # viewer
     "prior_cli.train",  # train (in-process)
+    "prior_cli.policy",  # policy-server
     "prior_cli.up",  # up
 )
 

@@ -29,10 +29,11 @@ class PriorActor(MLPModel):
     `depth_history` (..., H2, H, W) when depth is used, `phase` (..., 1).
 
     Recurrent but stateless: the GRU state goes in as `hidden_state` and the new one is left in
-    `hidden_out` (InferencePolicy holds it per env). Two modes, chosen by `masks`:
+    `hidden_out` (InferencePolicy holds it per env). Two modes, chosen by `dones`:
       - one step: batch [N], hidden_state (1, N, G) or None (zeros);
-      - update: batch [T, n] of whole rollout columns, masks (T, n_traj) of the trajectories split
-        at dones and hidden_state (1, n_traj, G) at each trajectory's start (see storage.py).
+      - update: batch [T, n] of whole rollout columns, hidden_state (1, n, G) entering step 0 and
+        dones (T, n): the state is zeroed after each done, as in the rollout (see storage.py).
+    (`masks`, rsl-rl's padded-trajectory argument, is not used.)
     `estimate` keeps the last e_t for the estimator loss and for publishing m_hat.
     """
 
@@ -60,39 +61,38 @@ class PriorActor(MLPModel):
         return self.obs_dim + self._estimate_dim
 
     def latent_from(self, proprio_history: torch.Tensor, depth_history: torch.Tensor | None, phase: torch.Tensor,
-                    hidden_state: torch.Tensor | None, masks: torch.Tensor | None = None) -> torch.Tensor:
+                    hidden_state: torch.Tensor | None, dones: torch.Tensor | None = None) -> torch.Tensor:
         """[o_t, e_t, phase]; also sets `estimate` and (one-step mode) `hidden_out`."""
         latent, self.estimate, self.hidden_out = self.latent_and_estimate(proprio_history, depth_history, phase,
-                                                                          hidden_state, masks)
+                                                                          hidden_state, dones)
         return latent
 
     def latent_and_estimate(self, proprio_history: torch.Tensor, depth_history: torch.Tensor | None,
-                            phase: torch.Tensor, hidden_state: torch.Tensor | None, masks: torch.Tensor | None = None
+                            phase: torch.Tensor, hidden_state: torch.Tensor | None, dones: torch.Tensor | None = None
                             ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
         """Pure version (no stored state; ONNX export): (actor input, e_t, new GRU state or None)."""
         features = self.estimator.encode(proprio_history, depth_history)
         hidden_out = None
-        if masks is None:
-            if hidden_state is None:
-                hidden_state = self.estimator.initial_hidden(features.shape[0], features.device)
+        if hidden_state is None:
+            hidden_state = self.estimator.initial_hidden(features.shape[-2], features.device)
+        if dones is None:
             estimate, hidden_out = self.estimator.step(features, hidden_state)
         else:
-            assert hidden_state is not None, "the update needs the hidden state at each trajectory start"
-            estimate = self.estimator.sequence(features, masks, hidden_state)
+            estimate = self.estimator.sequence(features, dones, hidden_state)
         policy_estimate = estimate.detach() if self.detach_estimate else estimate
         latent = torch.cat([proprio_history[..., -1, :], policy_estimate.to(phase.dtype), phase], dim=-1)
         return latent, estimate, hidden_out
 
-    def get_latent(self, obs: TensorDict, masks: torch.Tensor | None = None,
-                   hidden_state: torch.Tensor | None = None) -> torch.Tensor:
+    def get_latent(self, obs: TensorDict, masks: torch.Tensor | None = None, hidden_state: torch.Tensor | None = None,
+                   dones: torch.Tensor | None = None) -> torch.Tensor:
         depth = obs.get(DEPTH_HISTORY) if self.estimator.uses_depth else None
-        return self.latent_from(obs[PROPRIO_HISTORY], depth, obs[PHASE], hidden_state, masks)
+        return self.latent_from(obs[PROPRIO_HISTORY], depth, obs[PHASE], hidden_state, dones)
 
     def forward(self, obs: TensorDict, masks: torch.Tensor | None = None, hidden_state: torch.Tensor | None = None,
-                stochastic_output: bool = False) -> torch.Tensor:
+                stochastic_output: bool = False, dones: torch.Tensor | None = None) -> torch.Tensor:
         # As MLPModel.forward, with the action mean cast to fp32 so that log-probs and ratios are
         # computed in full precision under bf16 autocast.
-        mean = self.mlp(self.get_latent(obs, masks, hidden_state)).float()
+        mean = self.mlp(self.get_latent(obs, masks, hidden_state, dones)).float()
         assert self.distribution is not None
         if stochastic_output:
             self.distribution.update(mean)

@@ -15,10 +15,10 @@ estimation there is no height decoder and no MSE(m_hat) term (h_t stays, unsuper
 How L is trained is decided in ppo.py (PriorPPO): it is a weighted extra term of the PPO loss
 in the same optimiser, one backward pass.
 
-Recurrence uses rsl-rl's RNN module: `step` for one control step with an explicit hidden state
-(rollouts, inference, ONNX), `sequence` for the update, where features of whole rollout columns
-are padded into trajectories (rsl-rl's layout: split at dones, env-major) and run from the
-hidden state stored at each trajectory's start.
+Recurrence uses rsl-rl's RNN module (its GRU): `step` for one control step with an explicit
+hidden state (rollouts, inference, ONNX), `sequence` for the update over whole rollout columns,
+from the state stored at the rollout's first step and zeroed after every done, exactly as during
+the rollout.
 """
 
 from __future__ import annotations
@@ -105,14 +105,22 @@ class StateEstimator(nn.Module):
         out, hidden_out = self.memory.rnn(features.unsqueeze(0), hidden.to(features.dtype))
         return self.estimate_head(out.squeeze(0)), hidden_out.float()  # the carried state stays fp32
 
-    def sequence(self, features: torch.Tensor, masks: torch.Tensor, hidden: torch.Tensor) -> torch.Tensor:
-        """Rollout columns: features (T, n, F); masks (T, n_traj) of the trajectories split at dones;
-        hidden (1, n_traj, G) at each trajectory's start -> e (T, n, E)."""
-        t, n, f = features.shape
-        padded = features.new_zeros(masks.shape[1], t, f)             # (n_traj, T, F)
-        padded[masks.transpose(0, 1)] = features.transpose(0, 1).reshape(-1, f)
-        out = self.memory(padded.transpose(0, 1), masks, hidden.to(features.dtype))  # unpadded (T, n, G)
-        return self.estimate_head(out)
+    def sequence(self, features: torch.Tensor, dones: torch.Tensor, hidden: torch.Tensor) -> torch.Tensor:
+        """Whole rollout columns: features (T, n, F), dones (T, n) (done after step t, so the state is
+        zeroed before step t + 1, as in the rollout), hidden (1, n, G) entering step 0 -> e (T, n, E).
+
+        Stepped with constant shapes (1, n, F) rather than rsl-rl's padded trajectories: the number
+        of trajectories changes every mini-batch, and each new GRU shape costs oneDNN a new
+        primitive (measured ~0.25 s per shape on this CPU); the result is the same."""
+        keep = (~dones.bool()).to(features.dtype).unsqueeze(-1)
+        state = hidden.to(features.dtype)
+        outputs = []
+        for t in range(features.shape[0]):
+            if t > 0:
+                state = state * keep[t - 1].unsqueeze(0)
+            out, state = self.memory.rnn(features[t : t + 1], state)
+            outputs.append(out)
+        return self.estimate_head(torch.cat(outputs, dim=0))
 
     def split(self, estimate: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """e_t -> (v_hat, z, h)."""

@@ -119,12 +119,12 @@ class PriorPPO(PPO):
             old_log_prob = batch.old_actions_log_prob.to(self.device).squeeze(-1)
             old_params = tuple(p.to(self.device) for p in batch.old_distribution_params)
             hidden = batch.hidden_states[0].to(self.device)  # type: ignore[union-attr]
-            masks = batch.masks.to(self.device)
+            dones = batch.dones.to(self.device)  # type: ignore[union-attr]
             if self.normalize_advantage_per_mini_batch:
                 advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
 
             with autocast_context(self.device, self.precision):
-                self.actor(obs, masks=masks, hidden_state=hidden, stochastic_output=True)
+                self.actor(obs, hidden_state=hidden, stochastic_output=True, dones=dones)
                 values = self.critic(obs)
                 assert self.actor.estimate is not None
                 estimator_terms = self.actor.estimator.losses(self.actor.estimate, obs)

@@ -13,11 +13,12 @@ On top of it, this subclass keeps:
 - `initial_hidden` (1, N, G): the GRU state entering step 0 only. rsl-rl saves the state at every
   step, but the GRU state is zeroed on done, so every later trajectory start is zero.
 
-`recurrent_mini_batch_generator` overrides rsl-rl's because that one pads the whole observation
-TensorDict (depth included) and reads per-step hidden states. It yields the same
-`RolloutStorage.Batch` (all T steps of a group of env columns, trajectory masks in rsl-rl's layout
-and the hidden state at each trajectory start) with observations unpadded [T, n], since the
-estimator encodes frames unpadded and pads only the GRU input (estimator.sequence).
+`recurrent_mini_batch_generator` overrides rsl-rl's, which pads the whole observation TensorDict
+(depth included) into trajectories and reads per-step hidden states. It yields the same
+`RolloutStorage.Batch` for all T steps of a group of env columns, with observations [T, n]
+(stacks built by index), `hidden_states` = (GRU state entering step 0 (1, n, G), None) and
+`dones` (T, n); the estimator runs the GRU over the columns zeroing the state after each done
+(estimator.sequence), which equals the rollout's recurrence step for step.
 """
 
 from __future__ import annotations
@@ -26,7 +27,6 @@ from collections.abc import Generator
 
 import torch
 from rsl_rl.storage import RolloutStorage
-from rsl_rl.utils import split_and_pad_trajectories
 from tensordict import TensorDict
 
 from .estimator import NEXT_PROPRIO, NEXT_VALID
@@ -144,16 +144,7 @@ class PriorRolloutStorage(RolloutStorage):
         if depth_index is not None:
             assert self.depth_frames is not None
             obs[DEPTH_HISTORY] = gather_history(self.depth_frames, depth_index, columns).float()
-        dones = self.dones[:, columns]
-        _, masks = split_and_pad_trajectories(dones.float(), dones)
-        # Trajectories are ordered env-major; each env's first one starts from the stored state, the
-        # others right after a done, from zeros.
-        ends = dones[..., 0].bool().clone()
-        ends[-1] = True
-        per_env = ends.sum(dim=0)
-        first = torch.cumsum(per_env, dim=0) - per_env
-        hidden = self.initial_hidden.new_zeros(1, masks.shape[1], self.initial_hidden.shape[-1])
-        hidden[:, first] = self.initial_hidden[:, columns]
+        hidden = self.initial_hidden[:, columns]
         assert self.distribution_params is not None
         return RolloutStorage.Batch(
             observations=obs,  # type: ignore[arg-type]
@@ -164,7 +155,7 @@ class PriorRolloutStorage(RolloutStorage):
             old_actions_log_prob=self.actions_log_prob[:, columns],
             old_distribution_params=tuple(p[:, columns] for p in self.distribution_params),
             hidden_states=(hidden, None),
-            masks=masks,
+            dones=self.dones[:, columns, 0].bool(),
         )
 
     # ---- accounting ----------------------------------------------------------------------------

@@ -1,4 +1,4 @@
-"""Helpers for tests/env (imported by name; pytest puts this folder on sys.path). Small, fast env configs: a 3 × 4 terrain grid (the grid build dominates env construction)."""
+"""Helpers for tests/env. Small, fast env configs: a 3 × 4 terrain grid (the grid build dominates env construction)."""
 
 import numpy as np
 
@@ -8,8 +8,8 @@ from prior_common.config.presets import deep_merge
 SMALL = {"terrain": {"rows": 3, "cols": 4}, "env": {"num_threads": 1}}
 # Randomisation and every noise off (depth noise is gated on randomization.enabled).
 CLEAN = {"randomization": {"enabled": False}, "sensors": {"noise": {"enabled": False}}}
-# A plane column next to a boxes column: see test_plane_only_terrain_builds for why not plane alone.
-PLANE = {"terrain": {"proportions": {"plane": 1.0, "boxes": 1.0}, "rows": 2, "cols": 2}}
+# Flat ground only.
+PLANE = {"terrain": {"proportions": {"plane": 1.0}, "rows": 2, "cols": 1}}
 
 
 def make_config(*overrides: dict):

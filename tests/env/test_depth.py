@@ -9,7 +9,7 @@ un-normalised direction.
 import mujoco
 import numpy as np
 import pytest
-from env_helpers import CLEAN, PLANE, make_config, quat_yaw_roll_pitch
+from tests.env.env_helpers import CLEAN, PLANE, make_config, quat_yaw_roll_pitch
 
 from prior_common.env import LocomotionEnv
 from prior_common.env.scene import FULL_DEPTH_CAMERA, crop_fovy_deg
@@ -54,11 +54,8 @@ def _full_raw(env):
 
 
 def test_plane_only_terrain_builds():
-    """terrain.proportions = {"plane": 1.0} validates, so an env must build on it.
-
-    BUG (prior_common/terrain/grid.py, TerrainGrid.__init__): with no edges in any tile
-    (max_edges = 0) `pad_edges(...).reshape(*shape, self.max_edges, -1)` raises "cannot reshape
-    array of size 0"; reshape to `(*shape, self.max_edges, EDGE_COLUMNS)` instead."""
+    """terrain.proportions = {"plane": 1.0} validates, so an env must build on it (regression: with no
+    edges in any tile, TerrainGrid's edge table reshape with -1 used to raise)."""
     cfg = make_config(CLEAN, {"terrain": {"proportions": {"plane": 1.0}, "rows": 2, "cols": 1}})
     env = LocomotionEnv(cfg, num_envs=2, num_threads=1)
     env.reset()

@@ -4,7 +4,6 @@ subprocesses (`python -m services.sim_server`), and a small protocol client."""
 from __future__ import annotations
 
 import os
-import select
 import signal
 import socket
 import subprocess
@@ -43,28 +42,24 @@ class ServerProcess:
         self.proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                      text=True)
         self.output: list[str] = []
+        self._ready = threading.Event()
+        # one reader thread: it watches for READY and keeps draining, so the pipe never fills
+        threading.Thread(target=self._read_output, daemon=True).start()
         if wait:
             self.wait_ready()
 
-    def wait_ready(self, timeout_s: float = 60.0) -> None:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            ready, _, _ = select.select([self.proc.stdout], [], [], 0.5)
-            if ready:
-                line = self.proc.stdout.readline()
-                if not line:
-                    break
-                self.output.append(line)
-                if line.startswith("READY"):
-                    # keep draining its output so a chatty server never blocks on a full pipe
-                    threading.Thread(target=self._drain, daemon=True).start()
-                    return
-        self.kill()
-        raise RuntimeError(f"sim server {self.server_id} did not start:\n{''.join(self.output)}")
-
-    def _drain(self) -> None:
+    def _read_output(self) -> None:
         for line in self.proc.stdout:
             self.output.append(line)
+            if line.startswith("READY"):
+                self._ready.set()
+
+    def wait_ready(self, timeout_s: float = 60.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not self._ready.wait(0.1):
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                self.kill()
+                raise RuntimeError(f"sim server {self.server_id} did not start:\n{''.join(self.output)}")
 
     def kill(self) -> None:
         if self.proc.poll() is None:

@@ -1,0 +1,63 @@
+"""Policies by name: the checkpoints shipped in services/learner/policies/ (`flat-blind`,
+`cpu-small`) or any checkpoint path, loaded safely (torch.load(weights_only=True))."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from prior_common.robot import constants as C
+
+from .checkpoint import actor_from_checkpoint, find_checkpoint, load_checkpoint
+
+POLICY_DIR = Path(__file__).parent / "policies"
+DEFAULT_POLICY = "flat-blind"
+
+
+def shipped_policies() -> list[str]:
+    return sorted(p.stem for p in POLICY_DIR.glob("*.pt"))
+
+
+def resolve_checkpoint(name_or_path: str | None) -> Path:
+    """A shipped policy name, a checkpoint file, or a run folder → the checkpoint file."""
+    name_or_path = name_or_path or DEFAULT_POLICY
+    shipped = POLICY_DIR / f"{name_or_path}.pt"
+    if shipped.is_file():
+        return shipped
+    found = find_checkpoint(name_or_path)
+    if found is None:
+        raise FileNotFoundError(f"no checkpoint {name_or_path!r}: not a file, a run folder, nor a shipped policy "
+                                f"({', '.join(shipped_policies()) or 'none shipped'})")
+    return found
+
+
+@dataclass
+class LoadedPolicy:
+    name: str
+    iteration: int
+    preset: str
+    actor: object  # PriorActor in eval mode
+    config: dict  # the run's PriorConfig as a dict ({} if the checkpoint has none)
+    depth_range: tuple[float, float]
+    action_scale: float
+    control_dt: float
+    joint_names: list[str]
+    default_joint_pos: list[float]
+
+
+def load_policy(name_or_path: str | None = None, device: str = "cpu") -> LoadedPolicy:
+    path = resolve_checkpoint(name_or_path)
+    ckpt = load_checkpoint(path, map_location=device)
+    actor, _, _ = actor_from_checkpoint(ckpt)
+    actor.to(device)
+    config = json.loads(ckpt.get("config") or "{}")
+    depth = config.get("sensors", {}).get("depth", {})
+    env = config.get("env", {})
+    return LoadedPolicy(
+        name=str(name_or_path or DEFAULT_POLICY), iteration=int(ckpt["iteration"]), preset=config.get("name", "?"),
+        actor=actor, config=config, depth_range=(float(depth.get("near", 0.0)), float(depth.get("far", 3.0))),
+        action_scale=float(config.get("robot", {}).get("action_scale", 0.25)),
+        control_dt=float(env.get("physics_dt", 0.005)) * int(env.get("decimation", 4)),
+        joint_names=list(C.LEG_JOINT_NAMES), default_joint_pos=list(C.DEFAULT_JOINT_POS[: C.NUM_ACTIONS]),
+    )
