@@ -638,22 +638,20 @@ class ViewerApp:
                             rows, cols = int(desc.get("rows", 1)), int(desc.get("cols", 1))
                             centre = np.array([(rows - 1) * ts / 2, (cols - 1) * ts / 2, 0.0])
                             span = max(rows, cols) * ts
-                            cam.look_at = centre
                             cam.position = centre + np.array([-0.55 * span, -0.35 * span, 0.45 * span])
+                            cam.look_at = centre
                         else:
                             back = np.array([-math.cos(self._cam_yaw), -math.sin(self._cam_yaw), 0.0])
                             side = np.array([math.sin(self._cam_yaw), -math.cos(self._cam_yaw), 0.0])
-                            cam.look_at = target + np.array([0.0, 0.0, -0.1])
                             cam.position = target + 2.4 * back + 1.2 * side + np.array([0.0, 0.0, 0.9])
+                            cam.look_at = target + np.array([0.0, 0.0, -0.1])
                     continue
                 if mode == "Follow":
                     look = np.asarray(cam.look_at, float)
                     goal = target + np.array([0.0, 0.0, -0.1])
                     if np.linalg.norm(goal - look) > 1e-3:
                         offset = np.asarray(cam.position, float) - look
-                        with client.atomic():
-                            cam.look_at = goal
-                            cam.position = goal + offset
+                        cam.position = goal + offset  # moves look_at along (viser keeps the orientation)
             except Exception:  # noqa: BLE001 - a client that just left
                 self._cam_clients.pop(cid, None)
         for cid in list(self._cam_clients):

@@ -53,8 +53,8 @@ def test_two_servers_step_concurrently_with_the_local_env_observations(loopback,
     local = LocalVecEnv(LocomotionEnv(load_preset("cpu-small"), num_envs=4, num_threads=1, seed=2))
     try:
         assert env.num_envs == 8 and env.num_actions == 12 and [m.server_id for m in env.members] == ["a", "b"]
-        obs = env.reset()
-        ref = local.get_observations()
+        obs = env.reset()  # the second reset of each server (the first was at join)
+        ref = local.reset()  # the second of the local env too (the first was in its constructor)
         assert obs.batch_size == torch.Size([8]) and set(obs.keys()) == set(ref.keys())
         for k in ref.keys():
             assert obs[k].dtype == torch.float32 and obs[k].shape[1:] == ref[k].shape[1:]

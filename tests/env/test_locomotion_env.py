@@ -1,0 +1,311 @@
+"""LocomotionEnv: observation layout, seeding, divergence, partial resets, curriculum."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from prior_common.env import LocomotionEnv
+from prior_common.env import observations as O
+from prior_common.robot import constants as C
+from tests.env.env_helpers import CLEAN, PLANE, make_config, quat_yaw_roll_pitch
+
+N = 4
+
+
+def _env(*overrides, n=N, seed=0, threads=1, **kw) -> LocomotionEnv:
+    return LocomotionEnv(make_config(*overrides), num_envs=n, num_threads=threads, seed=seed, **kw)
+
+
+def _actions(rng, n=N, scale=0.3):
+    return (rng.standard_normal((n, 12)) * scale).astype(np.float32)
+
+
+def _rot(quat):
+    R = np.zeros(9)
+    mujoco.mju_quat2Mat(R, np.asarray(quat, dtype=float))
+    return R.reshape(3, 3)
+
+
+def _leg_adr(model):
+    ids = [model.joint(n).id for n in C.LEG_JOINT_NAMES]
+    return model.jnt_qposadr[ids], model.jnt_dofadr[ids]
+
+
+# ---- observations ---------------------------------------------------------------------------
+
+def test_observation_spec_matches_observations():
+    env = _env()
+    obs = env.reset()
+    spec = env.observation_spec
+    assert set(obs) == set(spec)
+    for key, (shape, dtype) in spec.items():
+        assert obs[key].shape == (N,) + tuple(shape), key
+        assert obs[key].dtype == np.dtype(dtype), key
+        assert np.all(np.isfinite(obs[key])), key
+    assert spec["proprio"][0] == (45,) and spec["height_scan"][0] == (187,) and spec["depth"][0] == (36, 64)
+    assert "depth" not in _env({"sensors": {"depth": {"enabled": False}}}, n=1).reset()
+
+
+def test_proprio_layout_is_45d_in_the_documented_order():
+    assert [name for name, _ in O.PROPRIO_LAYOUT] == [
+        "ang_vel", "projected_gravity", "command", "joint_pos", "joint_vel", "prev_action"]
+    assert sum(k for _, k in O.PROPRIO_LAYOUT) == O.PROPRIO_DIM == 45
+    env = _env(CLEAN)
+    env.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        actions = _actions(rng)
+    actions[0, 0] = 25.0  # clipped to clip_actions
+    obs, *_ = env.step(actions)
+    p = obs["proprio"].astype(np.float64)
+    assert np.array_equal(obs["proprio"], obs["proprio_clean"])  # noise off
+    qadr, dadr = _leg_adr(env.model)
+    qpos, qvel = env.qpos.copy(), env.qvel.copy()
+    sl = {}
+    start = 0
+    for name, k in O.PROPRIO_LAYOUT:
+        sl[name] = slice(start, start + k)
+        start += k
+    for i in range(N):
+        R = _rot(qpos[i, 3:7])
+        assert p[i, sl["ang_vel"]] == pytest.approx(qvel[i, 3:6] * 0.25, abs=1e-6)  # body-frame ω of the free joint
+        assert p[i, sl["projected_gravity"]] == pytest.approx(R.T @ [0, 0, -1], abs=1e-6)
+        assert p[i, sl["command"]] == pytest.approx(env.commands[i] * [2.0, 2.0, 0.25], abs=1e-6)
+        assert p[i, sl["joint_pos"]] == pytest.approx(qpos[i, qadr] - C.DEFAULT_JOINT_POS[:12], abs=1e-6)
+        assert p[i, sl["joint_vel"]] == pytest.approx(qvel[i, dadr] * 0.05, abs=1e-5)
+        expected_a = np.clip(actions[i], -env.cfg.robot.clip_actions, env.cfg.robot.clip_actions)
+        assert p[i, sl["prev_action"]] == pytest.approx(expected_a, abs=1e-6)
+        assert obs["base_lin_vel"][i] == pytest.approx(R.T @ qvel[i, :3], abs=1e-5)
+    assert p[0, sl["prev_action"]][0] == pytest.approx(env.cfg.robot.clip_actions)
+
+
+def test_known_pose_gives_known_gravity_and_height_scan():
+    env = _env(CLEAN, PLANE, n=2)
+    env.reset()
+    q = env.qpos[1].copy()
+    q[:3], q[3:7] = (0.2, 0.1, 0.9), quat_yaw_roll_pitch(yaw=1.0, roll=0.3)
+    env.qpos[1] = q
+    env.batch.forward()
+    obs = env._observe()
+    g = obs["proprio"][1, 3:6]
+    assert g == pytest.approx([0.0, -np.sin(0.3), -np.cos(0.3)], abs=1e-6)  # yaw does not enter
+    assert np.allclose(obs["height_scan"][1], 0.9 - 0.5, atol=1e-6)  # flat floor under a 0.9 m base
+    assert obs["privileged"][1, 5] == pytest.approx(0.9, abs=1e-6)  # base height above terrain
+
+
+def test_proprio_noise_only_on_noisy_entries():
+    env = _env()  # noise on
+    obs = env.reset()
+    for _ in range(2):
+        obs, *_ = env.step(np.zeros((N, 12), np.float32))
+    diff = obs["proprio"] - obs["proprio_clean"]
+    scale = O.proprio_noise_scale(env.cfg.sensors.noise)
+    assert np.all(np.abs(diff) <= scale + 1e-6)
+    assert np.all(diff[:, 6:9] == 0) and np.all(diff[:, 33:45] == 0)  # command and previous action
+    assert np.all(np.abs(diff[:, :6]).max(axis=0) > 0) and np.abs(diff[:, 9:33]).max() > 0
+
+
+# ---- seeding --------------------------------------------------------------------------------
+
+def _rollout(env, steps=20, seed=0):
+    rng = np.random.default_rng(seed)
+    out = [env.reset()]
+    rewards, dones = [], []
+    for _ in range(steps):
+        obs, r, term, trunc, _ = env.step(_actions(rng))
+        out.append(obs)
+        rewards.append(r)
+        dones.append(term | trunc)
+    return out, np.array(rewards), np.array(dones)
+
+
+def test_same_seed_gives_identical_observations():
+    a, ra, da = _rollout(_env(seed=7))
+    b, rb, db = _rollout(_env(seed=7, threads=2))  # and the thread count does not matter
+    for oa, ob in zip(a, b):
+        assert oa.keys() == ob.keys()
+        for k in oa:
+            assert np.array_equal(oa[k], ob[k]), k
+    assert np.array_equal(ra, rb) and np.array_equal(da, db)
+    c, rc, _ = _rollout(_env(seed=8))
+    assert not np.array_equal(a[-1]["proprio"], c[-1]["proprio"])
+
+
+# ---- divergence and partial resets ------------------------------------------------------------
+
+def _twins(seed=3, *overrides):
+    a, b = _env(*overrides, seed=seed), _env(*overrides, seed=seed)
+    a.reset(), b.reset()
+    for _ in range(2):
+        zeros = np.zeros((N, 12), np.float32)
+        a.step(zeros), b.step(zeros)
+    return a, b
+
+
+NOISE_FREE_KEYS = ("proprio_clean", "base_lin_vel", "height_scan", "privileged")
+
+
+@pytest.mark.parametrize("value", [np.nan, np.inf, 1e6])
+def test_injected_divergence_terminates_and_resets_that_env_only(value, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its warnings to MUJOCO_LOG.TXT in the cwd
+    a, b = _twins()
+    k = 2
+    qv = a.qvel[k].copy()
+    qv[8] = value
+    a.qvel[k] = qv
+    zeros = np.zeros((N, 12), np.float32)
+    obs_a, r_a, term_a, trunc_a, info_a = a.step(zeros)
+    obs_b, r_b, term_b, trunc_b, _ = b.step(zeros)
+    assert not term_b.any() and not trunc_b.any()
+    assert term_a[k] and not trunc_a[k]
+    others = np.arange(N) != k
+    assert not term_a[others].any() and not trunc_a[others].any()
+    assert info_a["log"]["termination/diverged"] == 1.0
+    # env k starts a fresh, finite episode; the others go on exactly as in the untouched twin
+    assert a.episode_length[k] == 0 and np.array_equal(a.episode_length[others], b.episode_length[others])
+    assert np.all(a.episode_length[others] == 3)
+    for key, v in obs_a.items():
+        assert np.all(np.isfinite(v)), key
+    assert np.all(np.isfinite(a.qpos)) and np.all(np.isfinite(a.qvel)) and np.abs(a.qvel[k]).max() < 10
+    assert np.array_equal(a.qpos[others], b.qpos[others]) and np.array_equal(a.qvel[others], b.qvel[others])
+    for key in NOISE_FREE_KEYS:
+        assert np.array_equal(obs_a[key][others], obs_b[key][others]), key
+    assert np.array_equal(r_a[others], r_b[others])
+    # and it keeps running
+    obs, r, term, trunc, _ = a.step(zeros)
+    assert np.all(np.isfinite(obs["proprio"])) and not term[k]
+
+
+def test_reward_is_finite_when_an_env_diverges(tmp_path, monkeypatch):
+    """BUG (locomotion_env.py, _evaluate): after a NaN the reward of the diverged env is NaN,
+    because `torques`, `foot_pos`, `foot_force` and `foot_edge_distance` of the StepState are not
+    sanitised (joint_torque and feet_distance come out NaN). A NaN reward poisons the learner's
+    returns and `episode/return`."""
+    monkeypatch.chdir(tmp_path)
+    a, _ = _twins()
+    qv = a.qvel[1].copy()
+    qv[8] = np.nan
+    a.qvel[1] = qv
+    _, reward, term, _, info = a.step(np.zeros((N, 12), np.float32))
+    assert term[1]
+    assert np.all(np.isfinite(reward)), reward
+    assert all(np.isfinite(v) for v in info["log"].values())
+
+
+def test_timeout_resets_only_that_env_and_is_not_a_failure():
+    a, b = _twins()
+    k = 1
+    a.episode_length[k] = a.max_episode_length - 1
+    b.episode_length[k] = a.max_episode_length - 1 - 10  # the twin goes on
+    ret_before = a.episode_return[k]
+    zeros = np.zeros((N, 12), np.float32)
+    obs_a, r_a, term_a, trunc_a, info_a = a.step(zeros)
+    a2, _, _, _, _ = b.step(zeros)
+    assert list(trunc_a) == [i == k for i in range(N)] and not term_a.any()
+    assert info_a["time_outs"][k] and info_a["log"]["episode/length"] == pytest.approx(a.cfg.env.episode_s)
+    assert info_a["log"]["episode/return"] == pytest.approx(ret_before + r_a[k], rel=1e-5)
+    others = np.arange(N) != k
+    assert a.episode_length[k] == 0 and np.all(a.episode_length[others] == 3)
+    assert np.array_equal(a.qpos[others], b.qpos[others])
+    assert not np.array_equal(a.qpos[k], b.qpos[k]) and b.episode_length[k] == a.max_episode_length - 10
+    # the observation of the reset env describes its new episode
+    assert obs_a["proprio_clean"][k, 6:9] == pytest.approx(a.commands[k] * [2.0, 2.0, 0.25], abs=1e-6)
+    assert np.all(obs_a["proprio_clean"][k, 33:45] == 0)  # no previous action in a new episode
+
+
+def test_episode_return_done_reports_the_finished_episode():
+    """BUG (locomotion_env.py, step): info["episode_return_done"] is read after reset_ids() has zeroed
+    episode_return of the done envs, so it is always 0. Read it before the reset (as _log does)."""
+    env = _env(seed=3)
+    env.reset()
+    total = np.zeros(N)
+    for _ in range(5):
+        _, r, *_ = env.step(np.zeros((N, 12), np.float32))
+        total += r
+    env.episode_length[0] = env.max_episode_length - 1
+    _, r, _, trunc, info = env.step(np.zeros((N, 12), np.float32))
+    assert trunc[0]
+    assert info["episode_return_done"] == pytest.approx([total[0] + r[0]], rel=1e-6)
+
+
+def test_reset_ids_leaves_other_envs_alone():
+    a, b = _twins()
+    a.reset_ids(np.array([0, 3]))
+    assert np.array_equal(a.qpos[1:3], b.qpos[1:3]) and np.array_equal(a.qvel[1:3], b.qvel[1:3])
+    assert list(a.episode_length) == [0, 2, 2, 0]
+    assert np.array_equal(a.commands[1:3], b.commands[1:3])
+    a.reset_ids(np.array([], dtype=np.int64))  # nothing to do
+    assert list(a.episode_length) == [0, 2, 2, 0]
+
+
+# ---- the terrain curriculum as the env drives it ------------------------------------------------
+
+def _curriculum_env(**env_cfg):
+    """Env 0 on a plane column, env 1 on a boxes column, both starting at level 0 of 4."""
+    cfg = {"terrain": {"rows": 4, "cols": 2, "proportions": {"plane": 1.0, "boxes": 1.0}}, "env": env_cfg}
+    env = _env(cfg, n=2)
+    env.reset()
+    assert np.all(env.curriculum.levels == 0)
+    assert [env.grid.kinds[c] for c in env.tile[:, 1]] == ["plane", "boxes"]
+    return env
+
+
+def _walk(env, i, dx):
+    q = env.qpos[i].copy()
+    q[0] += dx
+    env.qpos[i] = q
+
+
+def test_teleported_robot_is_promoted_at_reset():
+    env = _curriculum_env()
+    col = env.tile[1, 1]
+    _walk(env, 1, 5.0)  # more than half an 8 m tile
+    env.reset_ids(np.array([1]))
+    assert list(env.curriculum.levels) == [0, 1]
+    assert tuple(env.tile[1]) == (1, col) and tuple(env.tile[0]) == (0, env.tile[0, 1])
+    # the env now simulates the boxes of its new tile
+    g = env.idx.box_geoms
+    used = env.grid.box_size[1, col, :, 2] > 0
+    assert used.sum() == env.cfg.terrain.box_count
+    assert np.allclose(env.geom_size[1, g][used], env.grid.box_size[1, col][used])
+    assert np.allclose(env.geom_pos[1, g][used], env.grid.box_pos[1, col][used])
+    assert not np.allclose(env.grid.box_size[0, col], env.grid.box_size[1, col])
+
+
+def test_promotion_through_a_time_out_in_step():
+    env = _curriculum_env()
+    _walk(env, 0, 4.5)  # env 0 is on flat ground: the jump does not make it fall
+    env.episode_length[0] = env.max_episode_length - 1
+    _, _, term, trunc, info = env.step(np.zeros((2, 12), np.float32))
+    assert trunc[0] and not term[0]
+    assert env.curriculum.levels[0] == 1 and env.tile[0, 0] == 1
+    assert info["log"]["terrain/level"] == pytest.approx(env.curriculum.levels.mean())
+    assert info["log"]["terrain/level/plane"] == 1.0
+
+
+def test_demotion_below_half_the_commanded_distance():
+    env = _curriculum_env()
+    env.curriculum.levels[:] = 2
+    env.reset_ids(np.array([0, 1]))  # fresh episodes: nothing walked, nothing commanded → no change
+    assert list(env.curriculum.levels) == [2, 2] and list(env.tile[:, 0]) == [2, 2]
+    env.commands[:] = (1.0, 0.0, 0.0)
+    env.episode_length[:] = 250  # 5 s at 1 m/s: 5 m commanded
+    _walk(env, 1, 3.0)  # env 0 stood still (0 < 2.5: demote); env 1 walked 3 m (keep)
+    env.reset_ids(np.array([0, 1]))
+    assert list(env.curriculum.levels) == [1, 2]
+    assert env.tile[0, 0] == 1
+
+
+def test_past_the_top_level_goes_to_a_valid_level():
+    env = _curriculum_env()
+    env.curriculum.levels[0] = env.grid.rows - 1
+    _walk(env, 0, 5.0)
+    env.reset_ids(np.array([0]))
+    assert 0 <= env.curriculum.levels[0] < env.grid.rows and env.tile[0, 0] == env.curriculum.levels[0]
+
+
+def test_no_curriculum_keeps_levels():
+    env = _curriculum_env(curriculum=False)
+    _walk(env, 0, 5.0)
+    env.reset_ids(np.array([0]))
+    assert list(env.curriculum.levels) == [0, 0]
