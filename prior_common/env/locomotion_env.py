@@ -45,7 +45,7 @@ class LocomotionEnv:
         b = self.batch
         # Bind derived fields before the first call, or they read zeros until the next one.
         self.qpos, self.qvel, self.ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
-        self.sensordata, self.xpos = b.bind("sensordata"), b.bind("xpos")
+        self.sensordata, self.xpos, self.xmat = b.bind("sensordata"), b.bind("xpos"), b.bind("xmat")
         self.actuator_force = b.bind("actuator_force")
         self.geom_pos, self.geom_size = b.expand("geom_pos"), b.expand("geom_size")
         self.geom_rbound, self.geom_aabb = b.expand("geom_rbound"), b.expand("geom_aabb")
@@ -157,7 +157,7 @@ class LocomotionEnv:
         self.prev_q[ids] = q[:, :12]
         self.diverged[ids] = False
         d = self.cfg.sensors.depth
-        self.depth_bias[ids] = self.rng.uniform(d.bias[0], d.bias[1], ids.size) if self.cfg.randomization.enabled else 0.0
+        self.depth_bias[ids] = self.rng.uniform(d.bias[0], d.bias[1], ids.size) if self.cfg.sensors.noise.enabled else 0.0
         self.prev_foot_pos[ids] = self._foot_positions()[ids]
 
     def step(self, actions: np.ndarray):
@@ -181,6 +181,12 @@ class LocomotionEnv:
         self.gait.step(self.commands)
         state, failed, reasons, timed_out = self._evaluate()
         reward, parts = compute_rewards(state, self.terms, cfg.rewards.only_positive)
+        diverged = reasons["diverged"]
+        if np.any(diverged):  # a blown-up sim earns only the termination penalty
+            for name, value in parts.items():
+                if name != "termination":
+                    value[diverged] = 0.0
+            reward = np.where(diverged, parts["termination"] if "termination" in parts else 0.0, reward)
         self.episode_return += reward
         self.prev_foot_pos[:] = state.foot_pos
         self.prev_qd[:] = state.qd
@@ -189,10 +195,11 @@ class LocomotionEnv:
         done = failed | timed_out
         done_ids = np.flatnonzero(done)
         log = self._log(parts, reasons, failed, done_ids)
+        finished_returns = self.episode_return[done_ids].copy()
         if done_ids.size:
             self.reset_ids(done_ids)
         self._obs = self._observe(done_ids)
-        info = {"log": log, "time_outs": timed_out & ~failed, "episode_return_done": self.episode_return[done_ids]}
+        info = {"log": log, "time_outs": timed_out & ~failed, "episode_return_done": finished_returns}
         return self._obs, reward.astype(np.float32), failed, timed_out & ~failed, info
 
     # ---- terrain ------------------------------------------------------------------------------
@@ -222,8 +229,10 @@ class LocomotionEnv:
     # ---- sensing ------------------------------------------------------------------------------
 
     def _foot_positions(self) -> np.ndarray:
-        xp = self.xpos[:, self.idx.foot_bodies]  # (N, 2, 3) ankle-roll body origins
-        return xp + np.array([0.0, 0.0, -0.05])
+        """Sole centres (N, 2, 3): the foot bodies' frames applied to the sole offset."""
+        xp = self.xpos[:, self.idx.foot_bodies]
+        rot = self.xmat[:, self.idx.foot_bodies].reshape(-1, 2, 3, 3)
+        return xp + rot @ self.sole_offset
 
     def _rays(self, ids=None):
         """Terrain height under the base, the two feet and the height-scan grid: one Batch.ray call."""
@@ -252,7 +261,7 @@ class LocomotionEnv:
         sd = self.sensordata if ids is None else self.sensordata[ids]
         raw = sd[:, self.idx.depth_adr:self.idx.depth_adr + rows * cols].reshape(-1, rows, cols)
         depth = O.normalise_depth(raw, d.near, d.far)
-        if self.cfg.randomization.enabled:
+        if self.cfg.sensors.noise.enabled:
             bias = self.depth_bias if ids is None else self.depth_bias[ids]
             depth = O.depth_noise(depth, bias, d.noise_std, d.hole_prob, d.near, d.far, self.rng)
         return depth
@@ -367,8 +376,10 @@ class LocomotionEnv:
             lambdas={"pos": lam.pos, "vel": lam.vel, "delta": lam.delta, "ankle": lam.ankle, "contact": lam.contact},
         )
         if np.any(diverged):  # keep NaNs out of rewards; those envs are reset right after
-            for name in ("base_lin_vel", "base_ang_vel", "projected_gravity", "foot_vel", "foot_height"):
-                setattr(state, name, np.nan_to_num(getattr(state, name), posinf=0.0, neginf=0.0))
+            for name in ("base_lin_vel", "base_ang_vel", "projected_gravity", "foot_vel", "foot_height", "torques",
+                         "foot_pos", "foot_force", "qd_prev"):
+                setattr(state, name, np.nan_to_num(getattr(state, name), nan=0.0, posinf=0.0, neginf=0.0))
+            state.foot_edge_distance = np.nan_to_num(state.foot_edge_distance, nan=np.inf)
         return state, failed, reasons, timed_out
 
     def _log(self, parts, reasons, failed, done_ids) -> dict[str, float]:
@@ -382,8 +393,10 @@ class LocomotionEnv:
             for name, mask in reasons.items():
                 log[f"termination/{name}"] = float(mask[done_ids].mean())
         log["commands/speed"] = float(np.linalg.norm(self.commands[:, :2], axis=1).mean())
-        log["tracking/lin_vel_error"] = float(np.linalg.norm(
-            O.quat_rotate_inverse(self.qpos[:, 3:7], self.qvel[:, :3])[:, :2] - self.commands[:, :2], axis=1).mean())
+        ok = ~reasons["diverged"]
+        if np.any(ok):
+            vel = O.quat_rotate_inverse(self.qpos[ok, 3:7], self.qvel[ok, :3])[:, :2]
+            log["tracking/lin_vel_error"] = float(np.linalg.norm(vel - self.commands[ok, :2], axis=1).mean())
         return log
 
     # ---- viewer ---------------------------------------------------------------------------------

@@ -241,7 +241,7 @@ def build_model(**kwargs) -> mujoco.MjModel:
 def export_mjcf(path: str, spec: mujoco.MjSpec | None = None) -> None:
     """Write a spec (by default the bare robot on a floor) as plain MJCF that stock MuJoCo loads."""
     if spec is None:
-        spec = build_spec()
+        spec = build_spec(kp_overrides=C.KP_OVERRIDES, kd_overrides=C.KD_OVERRIDES)
         floor = spec.worldbody.add_geom()
         floor.name = "floor"
         floor.type = mujoco.mjtGeom.mjGEOM_PLANE

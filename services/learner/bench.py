@@ -55,3 +55,29 @@ def bench_learner(num_envs: int = 1024, cfg: LearnerConfig | None = None, infere
                   num_mini_batches=base.num_mini_batches, use_depth=base.use_depth, device=device,
                   torch_threads=torch.get_num_threads())
     return result
+
+
+def register_bench(bench_subparsers) -> None:
+    """`prior bench learner --envs N [--json] [--preset P] [--set k=v]` (prior_cli/bench.py calls this)."""
+    from prior_cli.common import add_preset_args
+
+    p = bench_subparsers.add_parser("learner", help="learner inference/update throughput (synthetic obs), fp32 and bf16")
+    p.add_argument("--envs", type=int, default=1024, help="envs per batch (default 1024, the paper's)")
+    p.add_argument("--inference-steps", type=int, default=10, help="timed InferencePolicy.act calls")
+    p.add_argument("--json", action="store_true", help="print the JSON object only")
+    add_preset_args(p, default="paper")
+    p.set_defaults(func=cmd_bench_learner)
+
+
+def cmd_bench_learner(args) -> int:
+    import json
+
+    from prior_cli.common import load_config
+
+    cfg = load_config(args).learner
+    result = bench_learner(args.envs, cfg, args.inference_steps)
+    if not args.json:
+        print(f"[bench learner] preset {args.preset}: {args.envs} envs, {cfg.num_steps_per_env} steps, "
+              f"{cfg.num_learning_epochs} epochs x {cfg.num_mini_batches} mini-batches")
+    print(json.dumps(result))
+    return 0

@@ -49,6 +49,7 @@ class InferencePolicy:
         self.hidden = estimator.initial_hidden(num_envs, self.device)
         self.new_episode = torch.ones(num_envs, dtype=torch.bool, device=self.device)
         self.estimate: torch.Tensor | None = None  # e_t of the last act, (N, 163)
+        self.last_inputs: TensorDict | None = None  # the actor input of the last act (histories, phase)
 
     # ---- episode bookkeeping -------------------------------------------------------------------
     def reset(self, env_ids: Sequence[int] | torch.Tensor | None = None) -> None:
@@ -81,7 +82,7 @@ class InferencePolicy:
     def act(self, obs: Mapping[str, torch.Tensor | np.ndarray], stochastic: bool = False) -> torch.Tensor:
         """Actions (N, 12): the Gaussian mean, or a sample when `stochastic` (PPO rollouts).
         Leaves the distribution of this step in `actor` (log-probs for PPO) and e_t in `estimate`."""
-        inputs = self.inputs(obs)
+        inputs = self.last_inputs = self.inputs(obs)
         with autocast_context(self.device, self.precision):
             actions = self.actor(inputs, hidden_state=self.hidden, stochastic_output=stochastic)
         assert self.actor.hidden_out is not None and self.actor.estimate is not None

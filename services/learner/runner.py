@@ -57,7 +57,8 @@ def as_tensordict(obs: Any) -> TensorDict:
 
 
 class RolloutLog:
-    """Mean over a rollout of every scalar in extras["log"] (NaN/None entries skipped)."""
+    """Mean over a rollout of every scalar in extras["log"] (NaN/None entries skipped). Keys lose
+    rsl-rl's leading "/" ("/reward/feet_slide" -> "reward/feet_slide")."""
 
     def __init__(self) -> None:
         self.sums: dict[str, float] = defaultdict(float)
@@ -72,6 +73,7 @@ class RolloutLog:
             except (TypeError, ValueError):
                 continue
             if math.isfinite(value):
+                name = name.lstrip("/")
                 self.sums[name] += value
                 self.counts[name] += 1
 

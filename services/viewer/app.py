@@ -502,13 +502,11 @@ class ViewerApp:
                 continue
             name = f"/terrain/labels/kind_c{col}"
             self._add(name, scene.add_label(name, kind.replace("_", " "), position=(-ts * 0.6, col * ts, 0.3),
-                                            font_size_mode="scene", font_scene_height=0.9, anchor="center-center",
-                                            depth_test=True))
+                                            anchor="center-center"))
         for row in range(rows):
             name = f"/terrain/labels/level_r{row}"
             self._add(name, scene.add_label(name, f"level {row}", position=(row * ts, -ts * 0.6, 0.3),
-                                            font_size_mode="scene", font_scene_height=0.7, anchor="center-center",
-                                            depth_test=True))
+                                            anchor="center-center"))
         self.stats["terrain_builds"] += 1
         self.stats["info_generation"] = info.generation
 

@@ -24,7 +24,9 @@ def quat_yaw_roll_pitch(yaw=0.0, roll=0.0, pitch=0.0) -> np.ndarray:
     import mujoco
 
     out = np.array([np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)])
-    for q in (np.array([np.cos(roll / 2), np.sin(roll / 2), 0, 0]), np.array([np.cos(pitch / 2), 0, np.sin(pitch / 2), 0])):
+    qx = np.array([np.cos(roll / 2), np.sin(roll / 2), 0, 0])
+    qy = np.array([np.cos(pitch / 2), 0, np.sin(pitch / 2), 0])
+    for q in (qx, qy):
         r = np.zeros(4)
         mujoco.mju_mulQuat(r, out, q)
         out = r

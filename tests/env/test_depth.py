@@ -30,7 +30,8 @@ def _camera(env, sim, name):
     m, d = env.batch.get_model(sim), env.batch.get_data(sim)
     mujoco.mj_forward(m, d)
     cid = m.camera(name).id
-    return d.cam_xpos[cid].copy(), d.cam_xmat[cid].reshape(3, 3).copy(), float(m.cam_fovy[cid]), tuple(m.cam_resolution[cid])
+    R = d.cam_xmat[cid].reshape(3, 3).copy()
+    return d.cam_xpos[cid].copy(), R, float(m.cam_fovy[cid]), tuple(m.cam_resolution[cid])
 
 
 def _rays(R, fovy_deg, rows, cols):

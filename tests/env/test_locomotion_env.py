@@ -52,9 +52,7 @@ def test_proprio_layout_is_45d_in_the_documented_order():
     assert sum(k for _, k in O.PROPRIO_LAYOUT) == O.PROPRIO_DIM == 45
     env = _env(CLEAN)
     env.reset()
-    rng = np.random.default_rng(0)
-    for _ in range(3):
-        actions = _actions(rng)
+    actions = _actions(np.random.default_rng(0))
     actions[0, 0] = 25.0  # clipped to clip_actions
     obs, *_ = env.step(actions)
     p = obs["proprio"].astype(np.float64)
@@ -176,20 +174,23 @@ def test_injected_divergence_terminates_and_resets_that_env_only(value, tmp_path
     assert np.all(np.isfinite(obs["proprio"])) and not term[k]
 
 
-def test_reward_is_finite_when_an_env_diverges(tmp_path, monkeypatch):
-    """BUG (locomotion_env.py, _evaluate): after a NaN the reward of the diverged env is NaN,
-    because `torques`, `foot_pos`, `foot_force` and `foot_edge_distance` of the StepState are not
-    sanitised (joint_torque and feet_distance come out NaN). A NaN reward poisons the learner's
-    returns and `episode/return`."""
+@pytest.mark.parametrize("value", [np.nan, 1e20])
+def test_reward_and_log_are_finite_when_an_env_diverges(value, tmp_path, monkeypatch):
+    """BUG (locomotion_env.py): after a NaN the reward of the diverged env is NaN, because
+    `torques`, `foot_pos`, `foot_force` and `foot_edge_distance` of the StepState are not sanitised
+    (joint_torque and feet_distance come out NaN); a huge finite qvel overflows the squared terms to
+    inf. `info["log"]["tracking/lin_vel_error"]` is NaN too (_log averages over every env's qvel).
+    A non-finite reward poisons the learner's returns and `episode/return`."""
     monkeypatch.chdir(tmp_path)
     a, _ = _twins()
     qv = a.qvel[1].copy()
-    qv[8] = np.nan
+    qv[8] = value
     a.qvel[1] = qv
     _, reward, term, _, info = a.step(np.zeros((N, 12), np.float32))
     assert term[1]
     assert np.all(np.isfinite(reward)), reward
-    assert all(np.isfinite(v) for v in info["log"].values())
+    bad_log = {k: v for k, v in info["log"].items() if not np.isfinite(v)}
+    assert not bad_log, bad_log
 
 
 def test_timeout_resets_only_that_env_and_is_not_a_failure():
@@ -279,6 +280,8 @@ def test_promotion_through_a_time_out_in_step():
     _, _, term, trunc, info = env.step(np.zeros((2, 12), np.float32))
     assert trunc[0] and not term[0]
     assert env.curriculum.levels[0] == 1 and env.tile[0, 0] == 1
+    # the log of a step is taken before that step's resets: the new level shows from the next step on
+    _, _, _, _, info = env.step(np.zeros((2, 12), np.float32))
     assert info["log"]["terrain/level"] == pytest.approx(env.curriculum.levels.mean())
     assert info["log"]["terrain/level/plane"] == 1.0
 

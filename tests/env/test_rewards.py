@@ -153,7 +153,8 @@ def test_feet_air_time():
     assert r("feet_air_time", s) == pytest.approx([0.2, -0.2, 0.4, 0.0])
     assert r("feet_air_time", s, threshold=0.5, max=10.0) == pytest.approx([0.0, -0.4, 0.9, 0.0])
     # air time at a foot that did not touch down this step is not counted
-    s2 = state(n=1, commands=walk[:1], first_contact=np.array([[False, True]]), air_time_at_touchdown=np.array([[2.0, 0.4]]))
+    s2 = state(n=1, commands=walk[:1], first_contact=np.array([[False, True]]),
+               air_time_at_touchdown=np.array([[2.0, 0.4]]))
     assert r("feet_air_time", s2) == pytest.approx([0.1])
 
 

@@ -9,7 +9,7 @@ from prior_common.config import load_preset
 from prior_common.env import LocomotionEnv
 from services.learner.remote_env import RemoteVecEnv
 from services.learner.vec_env import LocalVecEnv
-from tests.sim_server.processes import LoopbackRouter, ServerProcess, SimClient, live_ids, start_servers, wait_until
+from tests.sim_server.processes import LoopbackRouter, ServerProcess, SimClient, live_ids, wait_until
 
 STEP_TIMEOUT_S = 10.0
 
@@ -30,9 +30,9 @@ def servers(loopback):
         for sid in ids:  # one process each, all building their envs at once
             extra = ("--seed", str(seeds[sid])) if seeds else ()
             new.append(ServerProcess(loopback.endpoint, sid, *extra, wait=False))
+        started.extend(new)  # before waiting: a failed start still gets every process killed
         for s in new:
             s.wait_ready()
-        started.extend(new)
         assert wait_until(lambda: set(ids) <= live_ids(loopback.session))
         return new
 

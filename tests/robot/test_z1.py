@@ -82,7 +82,8 @@ def test_pd_gains_and_torque_limits():
         kd = C.KD_OVERRIDES.get(name, C.KD_DEFAULT)
         assert model.actuator_gainprm[i, 0] == pytest.approx(kp)
         assert model.actuator_biasprm[i, :3] == pytest.approx([0.0, -kp, -kd])
-        assert model.actuator_forcelimited[i] and model.actuator_forcerange[i, 1] == pytest.approx(z1.JOINT_SPECS[name].torque)
+        assert model.actuator_forcelimited[i]
+        assert model.actuator_forcerange[i, 1] == pytest.approx(z1.JOINT_SPECS[name].torque)
         assert model.actuator_forcerange[i, 0] == -model.actuator_forcerange[i, 1] > -200
     # the bare build without overrides is the paper's Kp 60 / Kd 2 everywhere
     bare = z1.build_model(kp_overrides={}, kd_overrides={})
@@ -138,7 +139,7 @@ def test_export_mjcf_loads_in_stock_mujoco(tmp_path):
     assert tuple(_name(m, mujoco.mjtObj.mjOBJ_JOINT, i) for i in range(1, m.njnt)) == C.JOINT_NAMES
     assert m.geom("floor").id >= 0
     assert m.body_mass.sum() == pytest.approx(ref.body_mass.sum())
-    assert np.allclose(m.actuator_gainprm, ref.actuator_gainprm)
+    assert np.allclose(m.jnt_range, ref.jnt_range) and np.allclose(m.actuator_forcerange, ref.actuator_forcerange)
 
 
 def test_exported_default_robot_stands(tmp_path):

@@ -3,6 +3,7 @@ subprocesses (`python -m services.sim_server`), and a small protocol client."""
 
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
 import socket
@@ -25,6 +26,15 @@ BIG = Limits(max_message_bytes=1 << 30, max_array_bytes=1 << 30)
 SERVER_ARGS = ("--preset", "cpu-small", "--envs", "4", "--threads", "1")
 
 
+def die_with_parent() -> None:
+    """In the child before exec: SIGTERM it when the test process dies (Linux), so an aborted
+    test run leaves no sim server behind."""
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
 def free_endpoint() -> str:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -40,7 +50,7 @@ class ServerProcess:
                *SERVER_ARGS, *extra]
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         self.proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     text=True)
+                                     text=True, preexec_fn=die_with_parent)
         self.output: list[str] = []
         self._ready = threading.Event()
         # one reader thread: it watches for READY and keeps draining, so the pipe never fills

@@ -1,0 +1,101 @@
+"""`prior learner` and `prior export` (registered by prior_cli/main.py; `prior bench learner` is
+registered through services/learner/bench.py:register_bench).
+
+    prior learner --listen ENDPOINT [--preset P] [--set k=v] [--iterations K] [--out DIR] [--resume]
+                  [--checkpoint C] [--precision fp32|bf16] [--zenoh-config F]
+    prior export --checkpoint C --out policy.onnx
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(subparsers) -> None:
+    from prior_cli.common import add_preset_args
+
+    p = subparsers.add_parser("learner", help="train over Zenoh: embedded router, sim servers connect to it")
+    p.add_argument("--listen", default=None, metavar="ENDPOINT",
+                   help="router endpoint(s), comma separated (default $PRIOR_ZENOH_LISTEN or tcp/127.0.0.1:7447)")
+    p.add_argument("--zenoh-config", default=None, metavar="FILE", help="Zenoh json5 config (auth, TLS)")
+    p.add_argument("--out", default=None, help="run folder (default runs/<preset name>)")
+    p.add_argument("--iterations", type=int, default=None,
+                   help="stop after this many iterations in total (default learner.max_iterations)")
+    p.add_argument("--resume", action="store_true", help="continue from <out>/checkpoints/latest.pt, same iteration count")
+    p.add_argument("--checkpoint", default=None, help="initial weights: a checkpoint, run folder or shipped policy name")
+    p.add_argument("--precision", choices=("fp32", "bf16"), default=None, help="override learner.precision")
+    p.add_argument("--device", choices=("auto", "cpu", "cuda"), default=None, help="override learner.device")
+    add_preset_args(p)
+    p.set_defaults(func=cmd_learner)
+
+    e = subparsers.add_parser("export", help="estimator + actor of a checkpoint as one ONNX graph (see DEPLOY.md)")
+    e.add_argument("--checkpoint", required=True, help="a checkpoint file, run folder or shipped policy name")
+    e.add_argument("--out", default="policy.onnx")
+    e.set_defaults(func=cmd_export)
+
+
+def learner_config_from_args(args: argparse.Namespace):
+    """The run's PriorConfig with --precision / --device applied to its learner section."""
+    from prior_cli.common import load_config
+
+    cfg = load_config(args)
+    updates = {k: v for k, v in (("precision", args.precision), ("device", args.device)) if v is not None}
+    if updates:
+        cfg = cfg.model_copy(update={"learner": cfg.learner.model_copy(update=updates)})
+    return cfg
+
+
+def publishers(session, env):
+    """(on_iteration, on_estimates) callbacks that publish prior/learner/status and
+    prior/learner/estimates/<server_id>. Publishing is the protocol layer's part: until it
+    provides services.learner.status_publisher.make_publishers(session, env), nothing is published."""
+    try:
+        from services.learner.status_publisher import make_publishers  # type: ignore[import-not-found]
+    except ModuleNotFoundError:
+        return None, None
+    return make_publishers(session, env)
+
+
+def cmd_learner(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from services.learner.checkpoint import LATEST, load_checkpoint
+    from services.learner.remote_env import RemoteVecEnv
+    from services.learner.router import open_router
+    from services.learner.runner import LearnerRunner
+
+    cfg = learner_config_from_args(args)
+    out = Path(args.out or f"runs/{cfg.name}")
+    session = open_router(args.listen, config_file=args.zenoh_config)
+    env = RemoteVecEnv(session)
+    on_iteration, on_estimates = publishers(session, env)
+    runner = LearnerRunner(env, cfg.learner, out_dir=out, config_json=cfg.model_dump_json(),
+                           on_iteration=on_iteration, on_estimates=on_estimates)
+    try:
+        if args.resume and (out / "checkpoints" / LATEST).exists():
+            print(f"[learner] resuming from {out / 'checkpoints' / LATEST} at iteration "
+                  f"{runner.load(out / 'checkpoints' / LATEST)}", flush=True)
+        elif args.resume:
+            print(f"[learner] --resume: no checkpoint in {out}/checkpoints, starting at iteration 0", flush=True)
+        elif args.checkpoint:
+            from services.learner.shipped import resolve_checkpoint
+
+            ckpt = load_checkpoint(resolve_checkpoint(args.checkpoint), map_location=runner.device)
+            runner.alg.load(ckpt, {"actor": True, "critic": True}, strict=True)
+            print(f"[learner] initial weights from {args.checkpoint}", flush=True)
+        total = args.iterations if args.iterations is not None else cfg.learner.max_iterations
+        runner.learn(max(0, total - runner.iteration))
+    finally:
+        runner.close()
+        env.close()
+        session.close()
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from services.learner.export import export_onnx
+    from services.learner.shipped import resolve_checkpoint
+
+    path = export_onnx(resolve_checkpoint(args.checkpoint), args.out)
+    print(f"[export] wrote {path} (inputs/outputs: DEPLOY.md)")
+    return 0

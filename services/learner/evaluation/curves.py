@@ -1,0 +1,99 @@
+"""Training curves like the paper's Fig. 5: mean reward (top) and mean terrain level (bottom) against
+iteration, several runs on one figure, read from the TensorBoard event files LearnerRunner writes
+(<run>/tensorboard/events.out.tfevents.*, one scalar per iteration, step = iteration).
+
+Tags (LearnerRunner._report): `train/mean_reward` (mean return of the last 100 finished episodes;
+absent until an episode has finished), `train/mean_step_reward` (mean reward per step of the
+rollout, the fallback), and the env log's `terrain/level` — written as `/terrain/level` when it comes
+through LocalVecEnv/RemoteVecEnv's log_scalars, which prefix a slash; both spellings are read.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+REWARD_TAGS = ("train/mean_reward", "/train/mean_reward")
+STEP_REWARD_TAGS = ("train/mean_step_reward", "/train/mean_step_reward")
+LEVEL_TAGS = ("terrain/level", "/terrain/level")
+
+
+def event_dir(run: str | Path) -> Path:
+    run = Path(run)
+    for candidate in (run / "tensorboard", run):
+        if candidate.is_dir() and any(candidate.glob("events.out.tfevents.*")):
+            return candidate
+    raise FileNotFoundError(f"no TensorBoard event files in {run} or {run / 'tensorboard'}")
+
+
+def read_scalars(run: str | Path) -> dict[str, tuple[list[int], list[float]]]:
+    """Every scalar tag of a run: tag -> (steps, values), sorted by step, the last value per step kept
+    (a resumed run rewrites the iterations after its checkpoint)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(event_dir(run)), size_guidance={"scalars": 0})
+    acc.Reload()
+    out = {}
+    for tag in acc.Tags().get("scalars", []):
+        by_step = {e.step: e.value for e in acc.Scalars(tag)}
+        steps = sorted(by_step)
+        out[tag] = (steps, [float(by_step[s]) for s in steps])
+    return out
+
+
+def _first(scalars: dict, tags: Sequence[str]):
+    for tag in tags:
+        if tag in scalars and scalars[tag][0]:
+            return tag, scalars[tag]
+    return None, None
+
+
+def run_curves(run: str | Path) -> dict:
+    """{"reward": (steps, values), "reward_tag": tag, "level": (steps, values), "level_tag": tag} of a run."""
+    scalars = read_scalars(run)
+    reward_tag, reward = _first(scalars, REWARD_TAGS)
+    if reward is None:
+        reward_tag, reward = _first(scalars, STEP_REWARD_TAGS)
+    level_tag, level = _first(scalars, LEVEL_TAGS)
+    return {"reward": reward, "reward_tag": reward_tag, "level": level, "level_tag": level_tag}
+
+
+def plot_curves(runs: Sequence[str | Path], out: str | Path, labels: Sequence[str] | None = None,
+                title: str | None = None) -> Path:
+    """Mean reward and mean terrain level against iteration for each run, one figure (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = list(labels) if labels else [Path(r).name or str(r) for r in runs]
+    fig, (ax_r, ax_l) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
+    reward_tags = set()
+    for run, label in zip(runs, labels):
+        c = run_curves(run)
+        if c["reward"] is not None:
+            reward_tags.add(c["reward_tag"].lstrip("/"))
+            steps, values = c["reward"]
+            ax_r.plot(steps, values, marker="." if len(steps) < 30 else None, label=label)
+        if c["level"] is not None:
+            steps, values = c["level"]
+            ax_l.plot(steps, values, marker="." if len(steps) < 30 else None, label=label)
+    which = " / ".join(sorted(reward_tags)) or "no reward logged"
+    ax_r.set_ylabel("mean reward" + (" per step" if reward_tags == {"train/mean_step_reward"} else ""))
+    ax_r.set_title(title or "training curves", fontsize=11)
+    ax_r.text(0.01, 0.97, which, transform=ax_r.transAxes, va="top", fontsize=8, color="0.4")
+    ax_l.set_ylabel("mean terrain level")
+    ax_l.set_xlabel("iteration")
+    for ax in (ax_r, ax_l):
+        ax.grid(alpha=0.3)
+    handles, names = ax_r.get_legend_handles_labels()
+    if not handles:
+        handles, names = ax_l.get_legend_handles_labels()
+    if handles:
+        ax_r.legend(handles, names, fontsize=8, loc="lower right")
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
