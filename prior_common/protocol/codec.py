@@ -207,7 +207,7 @@ def unpack(data: bytes | bytearray | memoryview | None, *, limits: Limits = DEFA
     if not isinstance(message, dict):
         raise ProtocolError(f"message must be a msgpack map, got {type(message).__name__}", code="decode")
     version = message.get("v")
-    if version != PROTOCOL_VERSION:
+    if type(version) is not int or version != PROTOCOL_VERSION:  # not 1.0, not True
         raise ProtocolError(f"protocol version {version!r} is not supported (this side speaks {PROTOCOL_VERSION})",
                             field="v", code="version")
     return message

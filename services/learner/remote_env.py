@@ -27,7 +27,6 @@ from tensordict import TensorDict
 
 from prior_common.protocol import keys
 from prior_common.protocol.codec import Limits, ProtocolError, pack, unpack
-from services.learner.vec_env import log_scalars, obs_to_tensordict
 from prior_common.protocol.messages import (
     NUM_ACTIONS,
     ErrorReply,
@@ -38,6 +37,7 @@ from prior_common.protocol.messages import (
     StepReply,
     StepRequest,
 )
+from services.learner.vec_env import log_scalars, obs_to_tensordict
 
 log = logging.getLogger("prior.learner.remote_env")
 
@@ -148,7 +148,7 @@ class RemoteVecEnv(VecEnv):
         servers changed or a member was dropped since the last sync (it may rejoin at once, reset,
         when it is still alive); then num_envs and the column layout may differ and reset() is due."""
         before = [m.server_id for m in self.members]
-        lost = any(not m.alive for m in self.members)
+        dropped = {m.server_id for m in self.members if not m.alive}
         live = self.live_servers()
         with self._lock:
             self._left.clear()
@@ -163,15 +163,18 @@ class RemoteVecEnv(VecEnv):
             self.members.extend(self._join(joiners))
         self._layout()
         after = [m.server_id for m in self.members]
-        if after != before or lost:
-            gone, new = sorted(set(before) - set(after)), sorted(set(after) - set(before))
-            (log.warning if gone or lost else log.info)(
-                "membership: %d server(s), %d envs (joined: %s; left: %s)", len(after), self.num_envs,
-                ", ".join(new) or "-", ", ".join(gone) or "-")
-        return after != before or lost
+        changed = after != before or bool(dropped)
+        if changed:
+            joined, left = sorted(set(after) - set(before)), sorted(set(before) - set(after))
+            rejoined = sorted(dropped & set(after))
+            (log.warning if left or dropped else log.info)(
+                "membership: %d server(s), %d envs (joined: %s; rejoined after a failure: %s; left: %s)",
+                len(after), self.num_envs, ", ".join(joined) or "-", ", ".join(rejoined) or "-",
+                ", ".join(left) or "-")
+        return changed
 
     def _join(self, server_ids: list[str]) -> list[Member]:
-        infos = self._query_all([(sid, keys.sim_info(sid), pack(InfoRequest().to_wire())) for sid in server_ids],
+        infos = self._query_all([(keys.sim_info(sid), pack(InfoRequest().to_wire())) for sid in server_ids],
                                 self.request_timeout_s)
         candidates = []
         for sid, result in zip(server_ids, infos):
@@ -230,13 +233,17 @@ class RemoteVecEnv(VecEnv):
 
     # ---- requests --------------------------------------------------------------------------
 
-    def _query_all(self, requests: list[tuple[str, str, bytes]], timeout_s: float) -> list[Any]:
-        """Send every query, then gather: one reply (or a ServerFailure) per request, in order."""
+    def _send_all(self, requests: list[tuple[str, bytes]], timeout_s: float) -> list[Any]:
+        """Send every query (key, payload) at once; returns their reply handlers."""
         handlers = []
-        for sid, key, payload in requests:
+        for key, payload in requests:
             self.stats.bytes_sent += len(payload)
             handlers.append(self.session.get(key, payload=payload, timeout=timeout_s))
-        return [self._first_reply(handler) for handler in handlers]
+        return handlers
+
+    def _query_all(self, requests: list[tuple[str, bytes]], timeout_s: float) -> list[Any]:
+        """Send every query, then gather: one reply (or a ServerFailure) per request, in order."""
+        return [self._first_reply(h) for h in self._send_all(requests, timeout_s)]
 
     @staticmethod
     def _first_reply(handler) -> zenoh.Reply | ServerFailure:
@@ -263,8 +270,7 @@ class RemoteVecEnv(VecEnv):
 
     def _reset_members(self, members: list[Member]) -> list[bool]:
         payload = pack(ResetRequest().to_wire())
-        results = self._query_all([(m.server_id, keys.sim_reset(m.server_id), payload) for m in members],
-                                  self.request_timeout_s)
+        results = self._query_all([(keys.sim_reset(m.server_id), payload) for m in members], self.request_timeout_s)
         ok = []
         for m, result in zip(members, results):
             try:
@@ -300,12 +306,8 @@ class RemoteVecEnv(VecEnv):
         if a.shape != (self.num_envs, self.num_actions):
             raise ValueError(f"actions must be ({self.num_envs}, {self.num_actions}), got {tuple(a.shape)}")
         live = [m for m in self.members if m.alive]
-        requests = [(m.server_id, keys.sim_step(m.server_id), pack(StepRequest(m.next_step, a[m.columns]).to_wire()))
-                    for m in live]
-        handlers = []
-        for _, key, payload in requests:
-            self.stats.bytes_sent += len(payload)
-            handlers.append(self.session.get(key, payload=payload, timeout=self.step_timeout_s))
+        requests = [(keys.sim_step(m.server_id), pack(StepRequest(m.next_step, a[m.columns]).to_wire())) for m in live]
+        handlers = self._send_all(requests, self.step_timeout_s)  # every server steps at once
         t_sent = time.perf_counter()
         results = [self._first_reply(h) for h in handlers]
         t2 = time.perf_counter()

@@ -102,7 +102,7 @@ class PriorRolloutStorage(RolloutStorage):
                      "proprio_frames", "depth_frames", "initial_hidden"):
             value = getattr(self, name)
             if value is not None:
-                setattr(self, name, value[:, :, columns] if name == "initial_hidden" else value[:, columns])
+                setattr(self, name, value[:, columns])  # env is dim 1 everywhere (initial_hidden: (1, N, G))
         self.observations = self.observations[:, columns]
         if self.distribution_params is not None:
             self.distribution_params = tuple(p[:, columns] for p in self.distribution_params)

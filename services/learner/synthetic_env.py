@@ -6,7 +6,7 @@ few iterations: reward = -mean((a - target)^2) with target = tanh of the first 1
 so the per-step reward rises from about -(std^2 + 0.39) towards -std^2 as the policy learns. Episodes end at random
 (terminations) or at `episode_length` (time-outs). Membership can be made elastic for tests:
 `schedule` maps an iteration index (count of sync_membership calls) to a new num_envs, and
-`kill_columns` marks columns invalid during the next rollout.
+`kills` maps one to columns that die (valid_mask False) during that iteration's rollout.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from tensordict import TensorDict
 class SyntheticVecEnv(VecEnv):
     def __init__(self, num_envs: int = 16, depth_shape: tuple[int, int] | None = (36, 64), episode_length: int = 50,
                  termination_prob: float = 0.01, seed: int = 0, device: str = "cpu",
-                 schedule: dict[int, int] | None = None) -> None:
+                 schedule: dict[int, int] | None = None, kills: dict[int, list[int]] | None = None) -> None:
         self.num_envs = num_envs
         self.num_actions = 12
         self.max_episode_length = episode_length
@@ -28,6 +28,7 @@ class SyntheticVecEnv(VecEnv):
         self.depth_shape = depth_shape
         self.termination_prob = termination_prob
         self.schedule = schedule or {}
+        self.kills = kills or {}
         self.generator = torch.Generator().manual_seed(seed)
         self.syncs = 0
         self.kill_columns: list[int] = []
@@ -58,7 +59,7 @@ class SyntheticVecEnv(VecEnv):
         self.syncs += 1
         new_size = self.schedule.get(self.syncs)
         self.valid_mask = torch.ones(self.num_envs, dtype=torch.bool)
-        self.kill_columns = []
+        self.kill_columns = list(self.kills.get(self.syncs, []))
         if new_size is None or new_size == self.num_envs:
             return False
         self.num_envs = new_size

@@ -36,6 +36,7 @@ from prior_common.protocol.messages import (
 log = logging.getLogger("prior.sim_server")
 
 DEFAULT_MAX_REQUEST_BYTES = 4 * 1024 * 1024  # step requests carry N × 48 bytes of actions
+MAX_QUEUED_REQUESTS = 64  # more waiting requests than this are refused with "busy"
 REPLY_LIMITS = Limits(max_message_bytes=512 * 1024 * 1024, max_array_bytes=512 * 1024 * 1024)
 
 
@@ -63,7 +64,7 @@ class SimServer:
         self.requests = 0
         self.errors = 0
 
-        self._queue: queue.Queue = queue.Queue()
+        self._queue: queue.Queue = queue.Queue(maxsize=MAX_QUEUED_REQUESTS)
         self._last_frame_t = 0.0
         self._entities: list = []
         self._token = None
@@ -95,7 +96,10 @@ class SimServer:
 
     def _enqueue(self, kind: str, key: str):
         def callback(query: zenoh.Query) -> None:
-            self._queue.put((kind, key, query))
+            try:
+                self._queue.put_nowait((kind, key, query))
+            except queue.Full:  # a flood: refuse here rather than queue without bound
+                query.reply_err(pack(ErrorReply("busy", f"{MAX_QUEUED_REQUESTS} requests already waiting").to_wire()))
         return callback
 
     def serve(self, stop: threading.Event | None = None, poll_s: float = 0.1) -> None:
@@ -146,7 +150,10 @@ class SimServer:
     def _reply_error(self, query: zenoh.Query, kind: str, error: ErrorReply) -> None:
         self.errors += 1
         log.warning("refused %s request: %s", kind, error)
-        query.reply_err(pack(error.to_wire()))
+        try:
+            query.reply_err(pack(error.to_wire()))
+        except Exception as e:  # the querier may be gone (timed out): nothing more to do
+            log.warning("could not send the error reply: %s", e)
 
     def check_counter(self, step: int) -> None:
         if self.next_step is None:

@@ -169,6 +169,8 @@ class ViewerApp:
         self.server = viser.ViserServer(host=host, port=port, label="PRIOR viewer", verbose=verbose)
         self.port = self.server.get_port()
         self.server.scene.set_up_direction("+z")
+        # the default HDRI washes light colours out; dimmed, the step edges and risers read clearly
+        self.server.scene.configure_environment_map("warehouse", environment_intensity=0.4)
         self.server.initial_camera.position = (-3.0, -2.5, 2.2)
         self.server.initial_camera.look_at = (0.0, 0.0, 0.6)
         self.hub = StreamHub(session)
@@ -272,7 +274,8 @@ class ViewerApp:
 
     def _build_gui(self) -> None:
         gui = self.server.gui
-        gui.configure_theme(dark_mode=False, show_logo=False, control_width="large", brand_color=(40, 110, 200))
+        import os
+        if "theme" not in os.environ.get("SKIP", ""): gui.configure_theme(dark_mode=False, show_logo=False, control_width="large", brand_color=(40, 110, 200))
         self.g_header = gui.add_markdown("**PRIOR live** · waiting for sim servers …")
         self.g_server = gui.add_dropdown("Sim server", (NO_SERVER,), initial_value=NO_SERVER)
         self.g_env = gui.add_dropdown("Env", ("–",), initial_value="–")
@@ -553,7 +556,9 @@ class ViewerApp:
     def _render_selected(self, frame: EpisodeFrame, sel: int, offset: np.ndarray, poses: G.RobotPoses) -> None:
         scene = self.server.scene
         sp = self._sensors
-        if poses.camera_pos is not None:
+        import os
+        SKIP = os.environ.get("SKIP", "")
+        if poses.camera_pos is not None and "frustum" not in SKIP:
             depth = frame.depth
             aspect = depth.shape[1] / depth.shape[0] if depth is not None and depth.ndim == 2 else 64 / 36
             pos = poses.camera_pos[sel] + offset
@@ -573,7 +578,7 @@ class ViewerApp:
         self._cam_target = base.copy()
         self._cam_yaw = yaw
         # height scan points (true terrain height around the base), coloured like the panel
-        if frame.height_scan is not None and int(frame.selected) == int(frame.env_ids[sel]):
+        if "points" not in SKIP and frame.height_scan is not None and int(frame.selected) == int(frame.env_ids[sel]):
             scan = np.asarray(frame.height_scan, np.float64).reshape(-1)
             pts = height_scan_points(sp.scan_shape, sp.scan_resolution)
             if pts.shape[0] == scan.size:
@@ -605,7 +610,7 @@ class ViewerApp:
         if frame.base_lin_vel is not None:
             arrows.append([top, top + planar(np.asarray(frame.base_lin_vel[sel], float))])
             colors.append((40, 110, 220))
-        if arrows:
+        if arrows and "arrows" not in SKIP:
             pts = np.asarray(arrows, np.float32)
             pts[:, 1] += (np.linalg.norm(pts[:, 1] - pts[:, 0], axis=1) < 1e-3)[:, None] * np.array([1e-3, 0, 0])
             name = "/selected/velocity"

@@ -1,6 +1,9 @@
 """RemoteVecEnv over real sim-server subprocesses on loopback Zenoh: concurrent stepping, the
 same observations as the in-process env, a server killed mid-rollout, a server that joins late."""
 
+import signal
+import time
+
 import numpy as np
 import pytest
 import torch
@@ -25,11 +28,12 @@ def loopback():
 def servers(loopback):
     started: list[ServerProcess] = []
 
-    def start(*ids: str, seeds: dict[str, int] | None = None) -> list[ServerProcess]:
+    def start(*ids: str, seeds: dict[str, int] | None = None, extra: dict[str, tuple] | None = None
+              ) -> list[ServerProcess]:
         new = []
         for sid in ids:  # one process each, all building their envs at once
-            extra = ("--seed", str(seeds[sid])) if seeds else ()
-            new.append(ServerProcess(loopback.endpoint, sid, *extra, wait=False))
+            args = (("--seed", str(seeds[sid])) if seeds else ()) + ((extra or {}).get(sid, ()))
+            new.append(ServerProcess(loopback.endpoint, sid, *args, wait=False))
         started.extend(new)  # before waiting: a failed start still gets every process killed
         for s in new:
             s.wait_ready()
@@ -117,21 +121,45 @@ def test_cleanly_stopped_server_leaves_by_liveliness(loopback, servers):
         env.close()
 
 
-def test_late_server_joins_at_the_next_sync_only(loopback, servers):
+def test_late_server_joins_at_the_next_sync_only_and_an_incompatible_one_never(loopback, servers):
     servers("a")
     env = remote_env(loopback, 1)
     try:
         env.reset()
         env.step(torch.zeros(4, 12))
-        servers("late")
+        servers("late", "odd", extra={"odd": ("--set", "sensors.depth.enabled=false")})  # odd: no depth obs
         env.step(torch.zeros(4, 12))  # mid-rollout: membership is unchanged
         assert env.num_envs == 4
         assert env.sync_membership() is True
         assert env.num_envs == 8 and [m.server_id for m in env.members] == ["a", "late"]
+        assert env.sync_membership() is False  # odd stays refused (until it leaves)
         obs = env.reset()
         obs, rewards, _, _ = env.step(torch.zeros(8, 12))
         assert obs.batch_size == torch.Size([8]) and bool(env.valid_mask.all())
         assert float(obs["proprio"][4:].abs().sum()) > 0.0
+    finally:
+        env.close()
+
+
+def test_hung_server_times_out_is_dropped_and_rejoins_when_it_recovers(loopback, servers):
+    a, b = servers("a", "b")
+    env = RemoteVecEnv(loopback.session, step_timeout_s=1.0, min_servers=2, wait_for_servers_s=20)
+    try:
+        env.reset()
+        env.step(torch.zeros(8, 12))
+        b.proc.send_signal(signal.SIGSTOP)  # hung, but its link and token stay up
+        try:
+            start = time.monotonic()
+            env.step(torch.zeros(8, 12))
+            assert time.monotonic() - start < 5.0
+            assert env.valid_mask.tolist() == [True] * 4 + [False] * 4
+            env.step(torch.zeros(8, 12))  # the rollout goes on without it, no waiting
+        finally:
+            b.proc.send_signal(signal.SIGCONT)
+        assert env.sync_membership() is True  # it answers again: re-joined with a reset
+        assert env.num_envs == 8 and bool(env.valid_mask.all())
+        env.step(torch.zeros(8, 12))
+        assert bool(env.valid_mask.all())
     finally:
         env.close()
 

@@ -65,7 +65,7 @@ def test_none_payload_is_refused():
         unpack(None)
 
 
-@pytest.mark.parametrize("version", [None, 0, 2, "1", 1.0001])
+@pytest.mark.parametrize("version", [None, 0, 2, "1", 1.0, True, [1]])
 def test_wrong_or_missing_version(version):
     msg = {"type": "step"} if version is None else {"v": version}
     with pytest.raises(ProtocolError) as e:

@@ -65,6 +65,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -101,6 +102,7 @@ class EvalSettings:
     curriculum_episodes: float = 3.0  # episode lengths of the curriculum run; 0: skip it
     curriculum_envs: int = 32
     num_threads: int | None = None  # MuJoCo threads; None: the config's
+    torch_threads: int | None = 1  # for the policy's forward pass (a small MLP/CNN; None: torch's default)
 
     def __post_init__(self):
         self.terrains = tuple(self.terrains)
@@ -386,6 +388,22 @@ def curriculum_level(cfg: PriorConfig, policy_factory: PolicyFactory, settings: 
             "mean_reward": reward_sum / max(steps, 1)}
 
 
+@contextmanager
+def torch_threads(n: int | None):
+    """torch intra-op threads set to n inside the block (None: unchanged), restored after."""
+    if n is None:
+        yield
+        return
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(int(n))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 # ---- the whole benchmark --------------------------------------------------------------------------
 
 def evaluate_policy(cfg: PriorConfig, policy_factory: PolicyFactory, settings: EvalSettings | None = None,
@@ -445,9 +463,10 @@ def evaluate_policy(cfg: PriorConfig, policy_factory: PolicyFactory, settings: E
 
 
 def evaluate_checkpoint(checkpoint: str | None, settings: EvalSettings | None = None, *,
-                        cfg: PriorConfig | None = None, log: Callable[[str], None] | None = None) -> dict[str, Any]:
+                        cfg: PriorConfig | None = None, overrides: dict | None = None,
+                        log: Callable[[str], None] | None = None) -> dict[str, Any]:
     """The benchmark of a checkpoint (shipped policy name, file or run folder; None: the shipped default).
-    The env comes from the checkpoint's own config unless `cfg` is given."""
+    The env comes from the checkpoint's own config (with `overrides` merged over it) unless `cfg` is given."""
     from services.learner.policy import InferencePolicy
     from services.learner.shipped import DEFAULT_POLICY, load_policy, resolve_checkpoint, shipped_policies
 
@@ -464,9 +483,11 @@ def evaluate_checkpoint(checkpoint: str | None, settings: EvalSettings | None = 
     if cfg is None:
         if not loaded.config:
             raise ValueError(f"{path} carries no config to build the env from: pass --preset")
-        cfg = config_from_dict(loaded.config, str(path))
+        cfg = config_from_dict(deep_merge(loaded.config, overrides or {}), str(path))
     actor = loaded.actor
-    result = evaluate_policy(cfg, lambda n: InferencePolicy(actor, n, "cpu"), settings, log=log)
+    settings = settings or EvalSettings()
+    with torch_threads(settings.torch_threads):
+        result = evaluate_policy(cfg, lambda n: InferencePolicy(actor, n, "cpu"), settings, log=log)
     result["checkpoint"] = {"path": str(path), "iteration": loaded.iteration, "preset": loaded.preset}
     return result
 

@@ -84,6 +84,9 @@ def plot_curves(runs: Sequence[str | Path], out: str | Path, labels: Sequence[st
     ax_r.text(0.01, 0.97, which, transform=ax_r.transAxes, va="top", fontsize=8, color="0.4")
     ax_l.set_ylabel("mean terrain level")
     ax_l.set_xlabel("iteration")
+    from matplotlib.ticker import MaxNLocator
+
+    ax_l.xaxis.set_major_locator(MaxNLocator(integer=True))
     for ax in (ax_r, ax_l):
         ax.grid(alpha=0.3)
     handles, names = ax_r.get_legend_handles_labels()

@@ -1,0 +1,126 @@
+"""`prior eval`: numbers of scripted controllers, the success rule, and the checkpoint path (InferencePolicy)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from prior_cli.main import main
+from prior_common.config import load_preset
+from prior_common.robot.z1 import STANDING_BASE_HEIGHT
+from services.learner.evaluation.benchmark import (
+    EvalSettings,
+    evaluate,
+    evaluate_checkpoint,
+    evaluate_policy,
+    make_tile_env,
+    standing_policy,
+    success_rule,
+)
+from tests.evaluation.helpers import SMALL_ARGS, Teleport, blind_config, train_tiny
+
+REQUIRED = {"mean_level", "mean_reward", "fall_rate", "mean_vel_error"}
+
+
+def test_standing_pose_on_the_plane_through_the_cli(capsys):
+    """PD standing pose, zero command, randomisation and noise off: no walking success, no falls, tracking
+    error near zero, no swings, no cost of transport (it does not move), constant actions."""
+    rc = main(["eval", "--controller", "standing", "--preset", "flat-blind", *SMALL_ARGS, "--no-noise",
+               "--command", "0,0,0", "--terrain", "plane", "--episodes", "2", "--seconds", "4",
+               "--curriculum-episodes", "0.1", "--curriculum-envs", "4", "--json"])
+    assert rc == 0
+    result = json.loads(capsys.readouterr().out)
+    assert REQUIRED <= set(result)
+    assert "plane" in result and not {"pyramid_stairs", "inverted_stairs", "boxes", "gaps"} & set(result)
+    plane = result["plane"]
+    assert plane["success_rate"] == 0.0 and plane["success_rate_top"] == 0.0
+    assert plane["fall_rate"] == 0.0 and result["fall_rate"] == 0.0
+    assert plane["episodes"] == 2 and plane["mean_episode_s"] == pytest.approx(4.0)
+    assert result["mean_vel_error"] < 0.1
+    assert plane["mean_progress"] < 0.2  # settles a few cm, then stands
+    assert plane["action_smoothness"] == 0.0
+    assert plane["foot_clearance"] is None and plane["cost_of_transport"] is None
+    assert plane["joint_rmse"] < 0.1 and plane["foot_slip"] < 0.01
+    assert np.isfinite(result["mean_reward"])
+    assert 0.0 <= result["mean_level"] <= 2.0  # 3-level grid
+
+
+def test_impossible_tile_gives_zero_success():
+    """A 1.2 m gap at the top level, walking commanded, PD standing pose, training noise on: success 0."""
+    cfg = blind_config(terrain={"rows": 3, "gap_width": [0.1, 1.2]})
+    s = EvalSettings(terrains=("gaps",), level=2, episodes=3, command=(0.5, 0.0, 0.0), seconds=3.0,
+                     curriculum_episodes=0)
+    result = evaluate_policy(cfg, lambda n: standing_policy, s)
+    assert result["gaps"]["success_rate"] == 0.0 and result["gaps"]["success_rate_top"] == 0.0
+    assert result["gaps"]["rule"]["distance"] == pytest.approx(1.5 + 1.2 + 0.3)
+    assert "top" not in result["gaps"] and result["gaps"]["level"] == 2
+
+
+@pytest.mark.parametrize("x, on_rim, expected", [(2.1, False, 0.0), (3.3, True, 1.0)])
+def test_gap_success_needs_the_far_rim(x, on_rim, expected):
+    """The detector itself: a robot put down inside the gap does not count, one on the far rim does."""
+    cfg = blind_config(terrain={"rows": 3, "gap_width": [0.1, 1.2]})
+    env, _, _ = make_tile_env(cfg, [("gaps", 2)], 2, command=(0, 0, 0), seconds=1.0, noise=False)
+    z = (cfg.terrain.gap_depth if on_rim else 0.0) + STANDING_BASE_HEIGHT + 0.02
+    rec = evaluate(env, Teleport(env, at=5, x=x, z=z))
+    assert rec.summary()["success_rate"] == expected
+    assert not rec.fell.any()
+
+
+def test_plane_success_after_the_distance():
+    cfg = blind_config()
+    env, _, _ = make_tile_env(cfg, [("plane", 0), ("pyramid_stairs", 2)], 2, command=(0, 0, 0), seconds=1.0,
+                              noise=False)
+    rec = evaluate(env, Teleport(env, at=5, x=4.5, z=STANDING_BASE_HEIGHT + 0.02))
+    # plane: 4.5 m from the start; pyramid: on the floor past the last riser (3.9 m)
+    assert rec.success.all() and not rec.fell.any()
+    assert rec.summary(rec.kinds == "plane")["mean_progress"] >= 4.4
+
+
+def test_success_rules_of_the_default_terrain():
+    t = load_preset("paper").terrain
+    assert success_rule("pyramid_stairs", t, 1.0).distance == pytest.approx(3.9)
+    assert success_rule("inverted_stairs", t, 0.0).distance == pytest.approx(3.9)
+    assert success_rule("boxes", t, 0.5).distance == pytest.approx(17 * 0.45 / 2)
+    gaps = success_rule("gaps", t, 1.0, min_base_height=0.3)
+    assert gaps.distance == pytest.approx(1.5 + 0.6 + 0.3) and gaps.min_base_z == pytest.approx(0.8)
+    plane = success_rule("plane", t, 0.0)
+    assert plane.measure == "start" and plane.distance == pytest.approx(3.9)
+    assert success_rule("plane", t, 0.0, plane_distance=2.0).distance == 2.0
+
+
+def test_a_collapsing_controller_falls():
+    cfg = blind_config()
+    s = EvalSettings(terrains=("plane",), episodes=2, command=(0, 0, 0), seconds=2.0, noise=False,
+                     curriculum_episodes=0, top_level=False)
+    result = evaluate_policy(cfg, lambda n: (lambda obs: np.full((n, 12), 4.0, np.float32)), s)
+    assert result["plane"]["fall_rate"] == 1.0 and result["fall_rate"] == 1.0
+    assert result["plane"]["success_rate"] == 0.0
+    assert result["plane"]["mean_episode_s"] < 1.0
+
+
+def test_checkpoint_through_inference_policy(tmp_path, capsys):
+    run = train_tiny(tmp_path / "run", iterations=1, num_envs=4)
+    s = EvalSettings(terrains=("plane", "pyramid_stairs"), episodes=2, seconds=0.5, curriculum_episodes=0.05,
+                     curriculum_envs=4)
+    result = evaluate_checkpoint(str(run), s)
+    assert REQUIRED <= set(result) and {"plane", "pyramid_stairs"} <= set(result)
+    assert result["checkpoint"]["iteration"] == 1 and result["checkpoint"]["preset"] == "flat-blind"
+    assert result["plane"]["episodes"] == 2
+    # the env came from the checkpoint's config: its 3-level grid, so the top level is 2
+    assert result["plane"]["top_level"] == 2
+    rc = main(["eval", "--checkpoint", str(run), "--terrain", "boxes", "--episodes", "1", "--seconds", "0.3",
+               "--curriculum-episodes", "0"])
+    out = capsys.readouterr().out
+    assert rc == 0 and "Pyramid Stairs" in out and "Mean Reward" in out and "boxes" in out
+
+
+def test_no_shipped_policy_is_a_clear_error(tmp_path, monkeypatch):
+    import services.learner.shipped as shipped
+
+    monkeypatch.setattr(shipped, "POLICY_DIR", tmp_path)
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(FileNotFoundError, match="no policy is shipped"):
+        evaluate_checkpoint(None, EvalSettings(episodes=1))

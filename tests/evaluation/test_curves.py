@@ -1,0 +1,45 @@
+"""`prior curves`: Fig. 5 from TensorBoard event files — of a tiny real training run (LearnerRunner), and
+of events with the tag spellings without the leading slash."""
+
+from __future__ import annotations
+
+import pytest
+
+from prior_cli.main import main
+from services.learner.evaluation.curves import plot_curves, run_curves
+from tests.evaluation.helpers import train_tiny
+
+
+@pytest.fixture(scope="module")
+def tiny_runs(tmp_path_factory):
+    base = tmp_path_factory.mktemp("curves")
+    return [train_tiny(base / name, iterations=2, num_envs=8) for name in ("a", "b")]
+
+
+def test_curves_of_a_real_training_run(tiny_runs, tmp_path, capsys):
+    c = run_curves(tiny_runs[0])
+    assert c["level"] is not None and c["level"][0] == [1, 2]
+    assert c["reward"] is not None and c["reward"][0][-1] == 2  # mean return, or per step before any episode ended
+    out = tmp_path / "fig5.png"
+    assert main(["curves", "--run", str(tiny_runs[0]), "--run", str(tiny_runs[1]), "--out", str(out)]) == 0
+    assert out.stat().st_size > 10_000
+
+
+def test_curves_read_both_tag_spellings(tmp_path):
+    from torch.utils.tensorboard import SummaryWriter
+
+    run = tmp_path / "synthetic"
+    w = SummaryWriter(log_dir=str(run / "tensorboard"))
+    for it in range(1, 6):
+        w.add_scalar("train/mean_reward", 2.0 * it, it)
+        w.add_scalar("terrain/level", 0.5 * it, it)
+    w.close()
+    c = run_curves(run)
+    assert c["reward_tag"] == "train/mean_reward" and c["reward"][1] == [2.0, 4.0, 6.0, 8.0, 10.0]
+    assert c["level_tag"] == "terrain/level" and c["level"][1][-1] == 2.5
+    assert plot_curves([run], tmp_path / "c.png").stat().st_size > 10_000
+
+
+def test_missing_events_are_a_clear_error(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no TensorBoard event files"):
+        run_curves(tmp_path)
