@@ -1,9 +1,14 @@
-# A quick walking policy: plane only, no depth (the estimator runs on proprio history), no
-# curriculum. The starting point a new user sees in the viewer.
+# A quick walking policy on 2 CPU cores: plane only, no depth (the estimator runs on proprio
+# history), no curriculum. The policy a new user sees first in the viewer.
+#
+# Tuned against the standing-still optimum (shared/NOTES.md): reference-gait tracking and
+# contact agreement weigh more than in the paper's mix, so stepping pays from the first
+# iterations; milder initial-state and CoM randomisation so early episodes last long enough
+# to learn from.
 base: cpu-small
 name: flat-blind
 env:
-  num_envs: 512
+  num_envs: 384
   curriculum: false
 terrain:
   proportions: {pyramid_stairs: 0.0, inverted_stairs: 0.0, boxes: 0.0, plane: 1.0, gaps: 0.0}
@@ -12,10 +17,24 @@ terrain:
 sensors:
   depth: {enabled: false}
 commands:
-  lin_vel_x: [0.0, 1.0]
+  lin_vel_x: [-0.3, 1.0]
   lin_vel_y: [-0.2, 0.2]
   ang_vel_z: [-0.5, 0.5]
   standing_fraction: 0.05
+randomization:
+  com_shift: [-0.05, 0.05]
+  init_joint_scale: [0.8, 1.2]
+  init_lin_vel: [-0.3, 0.3]
+  init_ang_vel: [-0.3, 0.3]
+rewards:
+  terms:
+    track_lin_vel_xy: {weight: 2.0, params: {sigma: 0.25}}
+    track_ang_vel_z: {weight: 1.0, params: {sigma: 0.25}}
+    gait_pos: {weight: 1.0}
+    gait_contact: {weight: 0.5}
+    gait_delta: {weight: 0.2}
+    gait_ankle: {weight: 0.2}
+    gait_vel: {weight: 0.2}
 learner:
   use_depth: false
-  max_iterations: 1500
+  max_iterations: 3000
