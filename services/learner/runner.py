@@ -124,6 +124,8 @@ class LearnerRunner:
         self._writer: Any = None
         self._last_estimates_time = 0.0
         self._callback_errors: set[str] = set()
+        self._episode_returns: deque[float] = deque(maxlen=100)  # the last 100 finished episodes
+        self._episode_lengths: deque[float] = deque(maxlen=100)
         self._reset_episode_tracking()
 
     # ---- public API ----------------------------------------------------------------------------
@@ -273,9 +275,6 @@ class LearnerRunner:
     def _reset_episode_tracking(self) -> None:
         self._current_return = torch.zeros(self.num_envs)
         self._current_length = torch.zeros(self.num_envs)
-        if not hasattr(self, "_episode_returns"):
-            self._episode_returns: deque[float] = deque(maxlen=100)
-            self._episode_lengths: deque[float] = deque(maxlen=100)
 
     def _track_episodes(self, rewards: torch.Tensor, dones: torch.Tensor) -> None:
         self._current_return += rewards.float().cpu().reshape(-1)

@@ -274,8 +274,7 @@ class ViewerApp:
 
     def _build_gui(self) -> None:
         gui = self.server.gui
-        import os
-        if "theme" not in os.environ.get("SKIP", ""): gui.configure_theme(dark_mode=False, show_logo=False, control_width="large", brand_color=(40, 110, 200))
+        gui.configure_theme(dark_mode=False, show_logo=False, control_width="large", brand_color=(40, 110, 200))
         self.g_header = gui.add_markdown("**PRIOR live** · waiting for sim servers …")
         self.g_server = gui.add_dropdown("Sim server", (NO_SERVER,), initial_value=NO_SERVER)
         self.g_env = gui.add_dropdown("Env", ("–",), initial_value="–")
@@ -556,9 +555,7 @@ class ViewerApp:
     def _render_selected(self, frame: EpisodeFrame, sel: int, offset: np.ndarray, poses: G.RobotPoses) -> None:
         scene = self.server.scene
         sp = self._sensors
-        import os
-        SKIP = os.environ.get("SKIP", "")
-        if poses.camera_pos is not None and "frustum" not in SKIP:
+        if poses.camera_pos is not None:
             depth = frame.depth
             aspect = depth.shape[1] / depth.shape[0] if depth is not None and depth.ndim == 2 else 64 / 36
             pos = poses.camera_pos[sel] + offset
@@ -578,7 +575,7 @@ class ViewerApp:
         self._cam_target = base.copy()
         self._cam_yaw = yaw
         # height scan points (true terrain height around the base), coloured like the panel
-        if "points" not in SKIP and frame.height_scan is not None and int(frame.selected) == int(frame.env_ids[sel]):
+        if frame.height_scan is not None and int(frame.selected) == int(frame.env_ids[sel]):
             scan = np.asarray(frame.height_scan, np.float64).reshape(-1)
             pts = height_scan_points(sp.scan_shape, sp.scan_resolution)
             if pts.shape[0] == scan.size:
@@ -610,7 +607,7 @@ class ViewerApp:
         if frame.base_lin_vel is not None:
             arrows.append([top, top + planar(np.asarray(frame.base_lin_vel[sel], float))])
             colors.append((40, 110, 220))
-        if arrows and "arrows" not in SKIP:
+        if arrows:
             pts = np.asarray(arrows, np.float32)
             pts[:, 1] += (np.linalg.norm(pts[:, 1] - pts[:, 0], axis=1) < 1e-3)[:, None] * np.array([1e-3, 0, 0])
             name = "/selected/velocity"

@@ -44,7 +44,7 @@ def test_pareto_front_and_parsing():
 def test_study_end_to_end_on_two_small_resolutions(tmp_path, capsys):
     out = tmp_path / "study"
     rc = main(["study", "depth-res", "--resolutions", "12x20,18x32", "--out", str(out), "--samples", "96",
-               "--envs", "16", "--seconds", "0.3", "--train-steps", "40", "--set", "terrain.rows=3",
+               "--envs", "16", "--seconds", "0.4", "--rounds", "2", "--train-steps", "40", "--set", "terrain.rows=3",
                "--set", "terrain.cols=5", "--set", "env.num_threads=1"])
     assert rc == 0
     capsys.readouterr()
@@ -54,10 +54,12 @@ def test_study_end_to_end_on_two_small_resolutions(tmp_path, capsys):
     for r in rows:
         assert r["depth_bytes"] == r["rows"] * r["cols"] * 2
         assert r["bytes_per_step"] == r["depth_bytes"] + r["rest_bytes"]
-        assert r["steps_per_s"] > 0 and r["samples"] == 96 and r["test_samples"] == 19
+        assert r["steps_per_s"] == max(r["steps_per_s_rounds"]) > 0 and len(r["steps_per_s_rounds"]) == 2
+        assert r["samples"] == 96 and r["test_samples"] == 19
         assert 0 <= r["test_mse"] < 1 and 0 < r["baseline_mse"] < 1
         assert r["r_v_paper_m"] == pytest.approx(vertical_resolution(r["rows"]))
     assert rows[0]["r_v_paper_m"] > rows[1]["r_v_paper_m"]
     assert any(r["pareto"] for r in rows)
+    assert result["no_depth_steps_per_s"] > 0
     assert result["nominal_camera"]["r_v_36_m"] == pytest.approx(0.0463, abs=5e-5)
     assert (out / "pareto.png").stat().st_size > 10_000

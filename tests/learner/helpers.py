@@ -13,10 +13,11 @@ SMALL_ESTIMATOR = dict(proprio_encoder_hidden_dims=[64], depth_channels=[8, 8, 8
 
 
 def small_config(**overrides) -> LearnerConfig:
-    """Paper-shaped interfaces (e_t 163, actor input 209) with small hidden layers."""
+    """Paper-shaped interfaces (e_t 163, actor input 209) with small hidden layers; one torch thread
+    (small ops gain nothing from two, and two threads degrade badly on a shared, busy CPU)."""
     estimator = dict(SMALL_ESTIMATOR, **overrides.pop("estimator", {}))
     base = dict(actor_hidden_dims=[64, 64], critic_hidden_dims=[64, 64], num_steps_per_env=8, num_learning_epochs=2,
-                num_mini_batches=2, device="cpu", num_threads=None, seed=0, max_iterations=1000)
+                num_mini_batches=2, device="cpu", num_threads=1, seed=0, max_iterations=1000)
     base.update(overrides)
     return LearnerConfig(estimator=EstimatorConfig(**estimator), **base)
 

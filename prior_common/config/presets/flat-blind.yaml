@@ -22,10 +22,10 @@ commands:
   ang_vel_z: [-0.5, 0.5]
   standing_fraction: 0.05
 randomization:
-  com_shift: [-0.05, 0.05]
-  init_joint_scale: [0.8, 1.2]
-  init_lin_vel: [-0.3, 0.3]
-  init_ang_vel: [-0.3, 0.3]
+  com_shift: [-0.03, 0.03]
+  init_joint_scale: [0.9, 1.1]
+  init_lin_vel: [-0.1, 0.1]
+  init_ang_vel: [-0.1, 0.1]
 rewards:
   terms:
     track_lin_vel_xy: {weight: 2.0, params: {sigma: 0.25}}

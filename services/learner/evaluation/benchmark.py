@@ -361,7 +361,6 @@ def curriculum_level(cfg: PriorConfig, policy_factory: PolicyFactory, settings: 
     """Mean terrain level under the policy's own curriculum (see the module docstring)."""
     from prior_common.env import LocomotionEnv
 
-    ccfg = cfg
     over: dict = {"env": {"curriculum": True}}
     if not settings.noise:
         over = deep_merge(over, _noise_off())

@@ -48,9 +48,10 @@ def register(sub) -> None:
     q = study.add_parser("depth-res", help="throughput, bytes, r_v and height-map error per depth resolution")
     q.add_argument("--resolutions", default="23x40,36x64,45x80,72x128", help="comma list of ROWSxCOLS crops")
     q.add_argument("--out", required=True, help="folder for depth_res.json and pareto.png")
-    q.add_argument("--samples", type=int, default=2000, help="recorded (depth, height scan) pairs per resolution")
+    q.add_argument("--samples", type=int, default=4000, help="recorded (depth, height scan) pairs per resolution")
     q.add_argument("--envs", type=int, default=64, help="envs of the throughput run and the recording")
     q.add_argument("--seconds", type=float, default=3.0, help="throughput measurement time per resolution")
+    q.add_argument("--rounds", type=int, default=3, help="interleaved throughput slices (the best is kept)")
     q.add_argument("--train-steps", type=int, default=1500, help="Adam steps (batch 64) of the estimator")
     q.add_argument("--seed", type=int, default=0)
     q.add_argument("--threads", type=int, default=None, help="MuJoCo threads (default: the preset's)")
@@ -171,6 +172,6 @@ def cmd_study_depth(args) -> int:
     cfg = load_preset(args.preset, _overrides(args))
     result = run_study(cfg, parse_resolutions(args.resolutions), args.out, samples=args.samples, num_envs=args.envs,
                        seconds=args.seconds, train_steps=args.train_steps, seed=args.seed, num_threads=args.threads,
-                       log=_log)
+                       rounds=args.rounds, log=_log)
     print(json.dumps(result, indent=2))
     return 0

@@ -7,7 +7,9 @@ For each resolution R = rows × cols (the crop: the window that is kept, cast an
   vertical FOV equals the nominal crop's (47.8° for 36 of 45 rows at 58°). The horizontal FOV follows
   the aspect ratio (square pixels), so it differs by the rounding of cols/rows only;
 - throughput: control steps per second of LocomotionEnv (summed over envs; physics, depth, height scan,
-  rewards, resets) with that depth, random small actions, on the base config's terrain curriculum;
+  rewards, resets) with that depth, random small actions, on the base config's terrain grid; measured in
+  `rounds` interleaved slices over all resolutions and a no-depth reference, the best slice kept (the
+  least disturbed by other load on a shared machine);
 - bytes per step (per env, over the wire): depth as uint16 mm (rows·cols·2) + the rest (the other
   observation keys as float32, reward float32, terminated/truncated 1 byte each, actions 12 float32);
 - the paper's analytic vertical resolution r_v = z0·sin(β/h) / (sin α · sin(α − β/h)) at the nominal
@@ -19,7 +21,8 @@ For each resolution R = rows × cols (the crop: the window that is kept, cast an
   uniformly random position and yaw on the tile and left 3 control steps in the PD standing pose (so
   the 30 Hz depth refreshes), with the training's randomisation and depth noise; the same recording
   seed at every resolution, so the poses are the same. A small CNN (the estimator's depth-encoder
-  shape: conv 16-32-32, kernels 5-3-3, stride 2, then MLP 256 → 187) is trained from scratch on 80%
+  convs 16-32-32, kernels 5-3-3, stride 2, an adaptive average pool to 6 × 10 so that every resolution
+  has the same parameter count, then MLP 128-256 → 187) is trained from scratch on 80%
   with a fixed budget (Adam, `train_steps` × batch 64, fixed torch seed) and the test MSE on the other
   20% is reported (height-scan units: clip(base_z − 0.5 − h, −1, 1), i.e. metres within ±1), with the
   MSE of predicting the training mean as a reference.
@@ -150,15 +153,23 @@ def record_samples(env, samples: int, seed: int = 0) -> tuple[np.ndarray, np.nda
     return np.concatenate(depths)[:samples], np.concatenate(scans)[:samples]
 
 
+POOLED_GRID = (6, 10)
+
+
 def _height_net(shape: tuple[int, int], out_dim: int):
+    """conv 16-32-32 (kernels 5-3-3, stride 2, as the estimator's depth CNN), then an adaptive average
+    pool to a fixed 6 × 10 grid, so every resolution gets the same head and parameter count (with a
+    plain flatten the head grows with the input and, on a small recorded set, the larger inputs
+    overfit: train MSE falls while test MSE rises), then MLP 128-256 → out_dim."""
     import torch.nn as nn
 
-    layers, ch, (h, w) = [], 1, shape
+    layers, ch = [], 1
     for c, k, s in zip((16, 32, 32), (5, 3, 3), (2, 2, 2)):
         layers += [nn.Conv2d(ch, c, k, s, padding=k // 2), nn.ELU()]
-        ch, h, w = c, (h + 2 * (k // 2) - k) // s + 1, (w + 2 * (k // 2) - k) // s + 1
-    return nn.Sequential(*layers, nn.Flatten(), nn.Linear(ch * h * w, 128), nn.ELU(), nn.Linear(128, 256), nn.ELU(),
-                         nn.Linear(256, out_dim))
+        ch = c
+    gh, gw = POOLED_GRID
+    return nn.Sequential(*layers, nn.AdaptiveAvgPool2d(POOLED_GRID), nn.Flatten(), nn.Linear(ch * gh * gw, 128),
+                         nn.ELU(), nn.Linear(128, 256), nn.ELU(), nn.Linear(256, out_dim))
 
 
 def train_estimator(depth: np.ndarray, scan: np.ndarray, train_steps: int, seed: int = 0, batch: int = 64,
@@ -213,51 +224,70 @@ def pareto_front(points: Sequence[tuple[float, float]]) -> list[bool]:
     return out
 
 
-def run_study(cfg: PriorConfig, resolutions: Sequence[tuple[int, int]], out: str | Path, samples: int = 2000,
+def interleaved_throughput(envs: Sequence, seconds: float, rounds: int = 3, seed: int = 0) -> list[list[float]]:
+    """Throughput of each env measured in `rounds` alternating slices of seconds/rounds each, so a load
+    change on a shared machine hits every resolution alike; per env the list of round rates."""
+    rates: list[list[float]] = [[] for _ in envs]
+    for _ in range(max(1, rounds)):
+        for i, env in enumerate(envs):
+            rates[i].append(measure_throughput(env, seconds / max(1, rounds), seed))
+    return rates
+
+
+def run_study(cfg: PriorConfig, resolutions: Sequence[tuple[int, int]], out: str | Path, samples: int = 4000,
               num_envs: int = 64, seconds: float = 3.0, train_steps: int = 1500, seed: int = 0,
-              num_threads: int | None = None, log: Callable[[str], None] = print) -> dict[str, Any]:
+              num_threads: int | None = None, rounds: int = 3, log: Callable[[str], None] = print) -> dict[str, Any]:
+    """The study (see the module docstring). Throughput is the best of `rounds` interleaved slices per
+    resolution (the least disturbed by other load), with a no-depth env of the same config as reference."""
     from prior_common.env import LocomotionEnv
+    from prior_common.env.scene import crop_fovy_deg
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    configs = [resolution_config(cfg, rows, cols) for rows, cols in resolutions]
+    blind = config_from_dict(deep_merge(cfg.model_dump(mode="json"), {"sensors": {"depth": {"enabled": False}},
+                                                                         "env": {"curriculum": False}}), "no depth")
+    envs = [LocomotionEnv(c, num_envs=num_envs, num_threads=num_threads, seed=seed) for c in configs + [blind]]
+    rates = interleaved_throughput(envs, seconds, rounds, seed)
+    no_depth = max(rates[-1])
+    del envs[-1]
     rows_out = []
-    for rows, cols in resolutions:
-        rcfg = resolution_config(cfg, rows, cols)
-        env = LocomotionEnv(rcfg, num_envs=num_envs, num_threads=num_threads, seed=seed)
-        sps = measure_throughput(env, seconds, seed)
+    for i, ((rows, cols), rcfg) in enumerate(zip(resolutions, configs)):
+        env = envs[i]
+        sps = max(rates[i])
         b = bytes_per_step(env)
         t0 = time.perf_counter()
         depth, scan = record_samples(env, samples, seed)
         record_s = time.perf_counter() - t0
+        envs[i] = None  # free the batch before training
         del env
         fit = train_estimator(depth, scan, train_steps, seed)
         d = rcfg.sensors.depth
-        from prior_common.env.scene import crop_fovy_deg
-
         crop_fov = crop_fovy_deg(d.fovy_deg, d.full_resolution[0], rows)
         entry = {"resolution": f"{rows}x{cols}", "rows": rows, "cols": cols,
                  "full_resolution": list(d.full_resolution), "full_fovy_deg": d.fovy_deg, "crop_fovy_deg": crop_fov,
-                 "steps_per_s": sps, **b,
+                 "steps_per_s": sps, "steps_per_s_rounds": rates[i], "relative_to_no_depth": sps / no_depth, **b,
                  "r_v_paper_m": vertical_resolution(rows),
                  "r_v_pixel_m": vertical_resolution(rows, beta_deg=crop_fov),
                  "samples": int(depth.shape[0]), "record_s": record_s, **fit}
-        log(f"[study] {rows}x{cols}: {sps:.0f} steps/s, {b['bytes_per_step']} B/step, r_v {entry['r_v_paper_m']:.4f} m, "
-            f"test MSE {fit['test_mse']:.5f} (mean predictor {fit['baseline_mse']:.5f})")
+        log(f"[study] {rows}x{cols}: {sps:.0f} steps/s ({sps / no_depth:.0%} of no depth), {b['bytes_per_step']} B/step, "
+            f"r_v {entry['r_v_paper_m']:.4f} m, test MSE {fit['test_mse']:.5f} (mean predictor {fit['baseline_mse']:.5f})")
         rows_out.append(entry)
     front = pareto_front([(r["steps_per_s"], r["test_mse"]) for r in rows_out])
     for r, f in zip(rows_out, front):
         r["pareto"] = f
     result = {
         "settings": {"preset": cfg.name, "samples": samples, "envs": num_envs, "throughput_seconds": seconds,
-                     "train_steps": train_steps, "batch": 64, "seed": seed, "threads": num_threads,
-                     "torch_threads": 1},
+                     "throughput_rounds": rounds, "train_steps": train_steps, "batch": 64, "seed": seed,
+                     "threads": num_threads, "torch_threads": 1},
         "nominal_camera": {"z0_m": Z0, "alpha_deg": ALPHA_DEG, "beta_deg": BETA_DEG,
                            "r_v_36_m": vertical_resolution(36)},
+        "no_depth_steps_per_s": no_depth,
         "resolutions": rows_out,
     }
     (out / "depth_res.json").write_text(json.dumps(result, indent=2))
     plot_pareto(rows_out, out / "pareto.png", title=f"depth resolution on {cfg.name}: {samples} samples, "
-                                                    f"{train_steps} steps")
+                                                    f"{train_steps} steps; no depth {no_depth:.0f} steps/s")
     return result
 
 

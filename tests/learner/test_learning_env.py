@@ -1,0 +1,37 @@
+"""A short seeded learning run on the real in-process LocomotionEnv (flat plane, 32 envs, no depth).
+
+With the env's full reward set, the early gains of PPO are the robot falling less and moving less
+jerkily as the action noise shrinks. Measured over seeds 0-5 (40 iterations, 30 k env steps,
+~15 s on 2 idle cores): the mean per-step reward of the last 10 iterations exceeds that of
+iterations 2-11 by 0.016-0.023 (from about -0.076), and the action std falls from 1.0 to ~0.80.
+The test asserts half the smallest rise.
+"""
+
+import numpy as np
+
+from prior_common.config import load_preset
+from prior_common.env import LocomotionEnv
+from services.learner.runner import LearnerRunner
+from services.learner.vec_env import LocalVecEnv
+from tests.learner.helpers import small_config
+
+REWARD_RISE = 0.008
+ITERATIONS = 40
+
+
+def test_per_step_reward_rises_on_the_flat_plane():
+    seed = 0
+    cfg = load_preset("flat-blind", {"seed": seed, "terrain": {"rows": 2, "cols": 1}, "env": {"num_threads": 1},
+                                     "randomization": {"enabled": False}})
+    env = LocalVecEnv(LocomotionEnv(cfg, num_envs=32))
+    learner = small_config(use_depth=False, num_steps_per_env=24, num_learning_epochs=4, num_mini_batches=2,
+                           seed=seed, entropy_coef=0.0, schedule="fixed", learning_rate=3e-3)
+    stats = []
+    runner = LearnerRunner(env, learner, on_iteration=stats.append, print_progress=False)
+    runner.learn(ITERATIONS)
+    rewards = np.array([s["mean_step_reward"] for s in stats])
+    window = ITERATIONS // 4
+    rise = rewards[-window:].mean() - rewards[1 : window + 1].mean()
+    assert rise > REWARD_RISE, np.round(rewards, 4)
+    assert stats[-1]["losses"]["action_std"] < 0.9
+    assert "reward/track_lin_vel_xy" in stats[-1]["env_log"] and "terrain/level/plane" in stats[-1]["env_log"]
