@@ -26,8 +26,8 @@ class EstimatorConfig(BaseModel):
     depth_kernel_sizes: list[int] = Field(default=[5, 3, 3], description="CNN kernel size per conv layer")
     depth_strides: list[int] = Field(default=[2, 2, 2], description="CNN stride per conv layer")
     depth_feature_dim: int = Field(default=128, description="output size of the depth CNN encoder")
-    gru_dim: int = Field(default=256, description="hidden size of the single GRU layer (h_in / h_out of the ONNX graph)")
-    latent_dim: int = Field(default=32, description="size of z_t in e_t = [v_hat (3), z (latent_dim), h (height_latent_dim)]")
+    gru_dim: int = Field(default=256, description="hidden size of the single GRU layer (ONNX h_in / h_out)")
+    latent_dim: int = Field(default=32, description="size of z_t in e_t = [v_hat (3), z, h]")
     height_latent_dim: int = Field(default=128, description="size of h_t, the height-map latent decoded into m_hat")
     height_decoder_hidden_dims: list[int] = Field(default=[256, 256], description="MLP(h_t) -> m_hat hidden layers")
     next_proprio_decoder_hidden_dims: list[int] = Field(

@@ -61,7 +61,8 @@ def register_bench(bench_subparsers) -> None:
     """`prior bench learner --envs N [--json] [--preset P] [--set k=v]` (prior_cli/bench.py calls this)."""
     from prior_cli.common import add_preset_args
 
-    p = bench_subparsers.add_parser("learner", help="learner inference/update throughput (synthetic obs), fp32 and bf16")
+    p = bench_subparsers.add_parser("learner",
+                                   help="learner inference/update throughput (synthetic obs), fp32 and bf16")
     p.add_argument("--envs", type=int, default=1024, help="envs per batch (default 1024, the paper's)")
     p.add_argument("--inference-steps", type=int, default=10, help="timed InferencePolicy.act calls")
     p.add_argument("--json", action="store_true", help="print the JSON object only")

@@ -21,8 +21,10 @@ def register(subparsers) -> None:
     p.add_argument("--out", default=None, help="run folder (default runs/<preset name>)")
     p.add_argument("--iterations", type=int, default=None,
                    help="stop after this many iterations in total (default learner.max_iterations)")
-    p.add_argument("--resume", action="store_true", help="continue from <out>/checkpoints/latest.pt, same iteration count")
-    p.add_argument("--checkpoint", default=None, help="initial weights: a checkpoint, run folder or shipped policy name")
+    p.add_argument("--resume", action="store_true",
+                   help="continue from <out>/checkpoints/latest.pt, same iteration count")
+    p.add_argument("--checkpoint", default=None,
+                   help="initial weights: a checkpoint, run folder or shipped policy name")
     p.add_argument("--precision", choices=("fp32", "bf16"), default=None, help="override learner.precision")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default=None, help="override learner.device")
     add_preset_args(p)

@@ -42,7 +42,8 @@ class OnnxPolicy(nn.Module):
         return tuple(outputs)
 
     def io_names(self) -> tuple[list[str], list[str]]:
-        inputs = ["proprio_history"] + (["depth_history"] if self.actor.estimator.uses_depth else []) + ["phase", "h_in"]
+        depth = ["depth_history"] if self.actor.estimator.uses_depth else []
+        inputs = ["proprio_history", *depth, "phase", "h_in"]
         outputs = ["actions", "h_out", "base_lin_vel_hat"]
         if self.actor.estimator.height_decoder is not None:
             outputs.append("height_scan_hat")

@@ -44,6 +44,7 @@ from .streams import ServerInfo, StreamHub
 
 NO_SERVER = "(no sim server)"
 CAMERA_MODES = ("Follow", "Free", "Overview")
+SWITCH_AFTER_S = 15.0  # a watched server gone this long while others live: switch to a live one
 SELECTED_COLOR = (255, 140, 30)
 ROBOT_TINT = (235, 238, 244)
 
@@ -148,7 +149,8 @@ class ViewerApp:
 
     def __init__(self, session: zenoh.Session, port: int = 8080, host: str = "0.0.0.0", *, max_fps: float = 30.0,
                  panel_hz: float = 10.0, plot_hz: float = 4.0, history_s: float = 60.0,
-                 idle_unsubscribe: bool = True, close_session: bool = False, verbose: bool = False):
+                 idle_unsubscribe: bool = True, shadows: bool = False, close_session: bool = False,
+                 verbose: bool = False):
         self.session = session
         self.port, self.host = port, host
         self.max_fps = min(float(max_fps), 30.0)
@@ -171,6 +173,7 @@ class ViewerApp:
         self.server.scene.set_up_direction("+z")
         # the default HDRI washes light colours out; dimmed, the step edges and risers read clearly
         self.server.scene.configure_environment_map("warehouse", environment_intensity=0.4)
+        self.server.scene.configure_default_lights(True, cast_shadow=shadows)  # shadow passes double the cost
         self.server.initial_camera.position = (-3.0, -2.5, 2.2)
         self.server.initial_camera.look_at = (0.0, 0.0, 0.6)
         self.hub = StreamHub(session)
@@ -260,11 +263,19 @@ class ViewerApp:
         with self._lock:
             return sorted(self._nodes)
 
+    def set_paused(self, paused: bool) -> None:
+        """Freeze (True) or resume the scene and panels; the latest frames keep being received."""
+        self.g_pause.value = bool(paused)
+
+    @property
+    def paused(self) -> bool:
+        return bool(self.g_pause.value)
+
     def snapshot(self) -> dict:
         with self._lock:
             return {
                 **self.stats, "server_id": self._server_id, "env_ids": list(self._env_ids),
-                "robots": self._robot_count, "clients": len(self.server.get_clients()),
+                "robots": self._robot_count, "paused": self.paused, "clients": len(self.server.get_clients()),
                 "watching": self.hub.watching, "terrain_tiles": sum(n.startswith("/terrain/tiles/") for n in self._nodes),
                 "selected_env": self._current_env(), "status": dict(self._status),
                 "servers": self.hub.servers()[1], "errors": dict(self.hub.errors),
@@ -279,6 +290,7 @@ class ViewerApp:
         self.g_server = gui.add_dropdown("Sim server", (NO_SERVER,), initial_value=NO_SERVER)
         self.g_env = gui.add_dropdown("Env", ("–",), initial_value="–")
         self.g_camera = gui.add_dropdown("Camera", CAMERA_MODES, initial_value="Follow")
+        self.g_pause = gui.add_checkbox("Pause view", False, hint="freeze the scene and panels (streams keep arriving)")
 
         @self.g_server.on_update
         def _(_event) -> None:
@@ -382,6 +394,8 @@ class ViewerApp:
                 self._build_terrain(info)
                 self._terrain_key = key
         latest = self.hub.frame(server_id)
+        if self.paused:
+            return False
         if latest is None or latest.seq == self._frame_seq:
             self._update_camera(clients)
             return True
@@ -413,22 +427,28 @@ class ViewerApp:
 
     def _update_servers(self) -> None:
         seq, known, alive = self.hub.servers()
-        if seq == self._membership_seq:
+        chosen = self.g_server.value
+        switch_to = None
+        if self._server_id is not None and self._server_id not in alive and alive:
+            gone = self.hub.gone_since(self._server_id)
+            if gone is not None and gone > SWITCH_AFTER_S:  # ours is gone for good: show a live one
+                switch_to = sorted(alive)[0]
+        if seq == self._membership_seq and chosen == (self._server_id or NO_SERVER) and switch_to is None:
             return
         self._membership_seq = seq
         options = tuple(known) if known else (NO_SERVER,)
-        current = self.g_server.value
         if tuple(self.g_server.options) != options:
             self.g_server.options = options
-        if current not in options:
+        if switch_to is not None:
+            self.g_server.value = switch_to
+        elif self.g_server.value not in options:
             live = [s for s in known if s in alive] or known
             self.g_server.value = live[0] if live else NO_SERVER
         chosen = self.g_server.value
         new = chosen if chosen != NO_SERVER else None
         if new != self._server_id:
             self._switch_server(new)
-        alive_txt = ", ".join(f"{s}{'' if s in alive else ' (gone)'}" for s in known) or "none"
-        self._servers_line = alive_txt
+        self._servers_line = ", ".join(f"{s}{'' if s in alive else ' (gone)'}" for s in known) or "none"
 
     def _switch_server(self, server_id: str | None) -> None:
         with self._lock:

@@ -26,6 +26,7 @@ from prior_common.protocol.messages import DepthRange, InfoReply, InfoRequest
 
 INFO_TIMEOUT_S = 5.0
 INFO_RETRY_S = 2.0
+FORGET_AFTER_S = 120.0  # a gone server without frames for this long leaves the server list
 
 
 @dataclass
@@ -84,6 +85,7 @@ class StreamHub:
         self.info_timeout_s = info_timeout_s
         self._lock = threading.Lock()
         self._alive: dict[str, float] = {}  # server id -> when its token appeared
+        self._gone: dict[str, float] = {}  # server id -> when its token went
         self._membership_seq = 0
         self._frames: dict[str, Latest] = {}
         self._estimates: dict[str, Latest] = {}
@@ -115,10 +117,12 @@ class StreamHub:
         with self._lock:
             if sample.kind == zenoh.SampleKind.PUT:
                 self._alive[server_id] = time.monotonic()
+                self._gone.pop(server_id, None)
                 self._info_wanted.add(server_id)
                 self._info_last_try.pop(server_id, None)
             else:
                 self._alive.pop(server_id, None)
+                self._gone[server_id] = time.monotonic()
                 self._last_step.pop(server_id, None)
             self._membership_seq += 1
         if sample.kind == zenoh.SampleKind.PUT:
@@ -167,11 +171,28 @@ class StreamHub:
 
     # ---- reads for the viewer thread ---------------------------------------------------------
 
-    def servers(self) -> tuple[int, list[str], set[str]]:
-        """(membership counter, known server ids sorted, the alive ones)."""
+    def servers(self, forget_after_s: float = FORGET_AFTER_S) -> tuple[int, list[str], set[str]]:
+        """(membership counter, known server ids sorted, the alive ones). A server whose token is
+        gone and that sent no frame for `forget_after_s` is forgotten."""
+        now = time.monotonic()
         with self._lock:
+            for sid in [s for s, f in self._frames.items() if s not in self._alive and now - f.received > forget_after_s]:
+                self._frames.pop(sid, None)
+                self._estimates.pop(sid, None)
+                self._infos.pop(sid, None)
+                self._membership_seq += 1
+            for sid in [s for s, i in self._infos.items() if s not in self._alive and s not in self._frames
+                        and now - i.fetched > forget_after_s]:
+                self._infos.pop(sid, None)
+                self._membership_seq += 1
             known = set(self._alive) | set(self._frames) | set(self._infos)
             return self._membership_seq, sorted(known), set(self._alive)
+
+    def gone_since(self, server_id: str) -> float | None:
+        """Seconds since the server's token went (None while alive or never seen)."""
+        with self._lock:
+            t = self._gone.get(server_id)
+        return None if t is None else time.monotonic() - t
 
     def frame(self, server_id: str) -> Latest | None:
         with self._lock:

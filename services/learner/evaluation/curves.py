@@ -4,8 +4,9 @@ iteration, several runs on one figure, read from the TensorBoard event files Lea
 
 Tags (LearnerRunner._report): `train/mean_reward` (mean return of the last 100 finished episodes;
 absent until an episode has finished), `train/mean_step_reward` (mean reward per step of the
-rollout, the fallback), and the env log's `terrain/level` — written as `/terrain/level` when it comes
-through LocalVecEnv/RemoteVecEnv's log_scalars, which prefix a slash; both spellings are read.
+rollout, the fallback), and the env log's `terrain/level`. Runs written before the runner stripped
+the leading slash that LocalVecEnv/RemoteVecEnv's log_scalars add carry `/terrain/level`; both
+spellings are read.
 """
 
 from __future__ import annotations

@@ -1,0 +1,127 @@
+"""`prior viewer`: the live browser viewer, and the hooks `prior up` uses to run it.
+
+    prior viewer --connect tcp/127.0.0.1:7447 --port 8080 [--zenoh-config FILE]
+
+In-process:   app = start_viewer(connect="tcp/...", port=8080)   ...   app.stop()
+Subprocess:   proc = spawn_viewer("tcp/...", port=8080)          ...   proc.terminate()
+
+Nothing heavy (viser, mujoco, zenoh) is imported until a handler runs, so `prior --help` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import threading
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import zenoh
+
+    from services.viewer.app import ViewerApp
+
+DEFAULT_PORT = 8080
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def add_viewer_arguments(p: argparse.ArgumentParser) -> None:
+    from prior_common.protocol.session import add_zenoh_arguments
+
+    add_zenoh_arguments(p, connect=True)
+    p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"HTTP port of the viewer (default {DEFAULT_PORT})")
+    p.add_argument("--host", default="0.0.0.0", help="address to listen on (default all interfaces)")
+    p.add_argument("--max-fps", type=float, default=30.0, help="scene updates per second at most (≤ 30)")
+    p.add_argument("--always-subscribe", action="store_true",
+                   help="keep the episode subscription while no browser is connected (default: drop it)")
+    p.add_argument("--shadows", action="store_true", help="let the default lights cast shadows (costs the browser)")
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("viewer", help="live browser viewer of training (viser, http://localhost:8080)",
+                              description="Subscribe to the sim servers' episode streams and the learner's status "
+                                          "over Zenoh and show them in the browser.")
+    add_viewer_arguments(p)
+    p.set_defaults(func=cmd_viewer)
+
+
+def cmd_viewer(args: argparse.Namespace) -> int:
+    return run_viewer(connect=args.connect, port=args.port, host=args.host, zenoh_config=args.zenoh_config,
+                      max_fps=args.max_fps, idle_unsubscribe=not args.always_subscribe, shadows=args.shadows)
+
+
+def start_viewer(session: zenoh.Session | None = None, *, connect: str | Sequence[str] | None = None,
+                 port: int = DEFAULT_PORT, host: str = "0.0.0.0", zenoh_config: str | None = None,
+                 **app_kwargs: Any) -> ViewerApp:
+    """Start the viewer in this process (non-blocking) and return it; stop it with app.stop().
+
+    With `session` (an open zenoh session of the caller, e.g. the learner's) the viewer shares it and
+    leaves it open on stop; otherwise it opens a client session to `connect` and closes it on stop."""
+    from services.viewer.app import ViewerApp
+
+    own = session is None
+    if own:
+        from prior_common.protocol.session import open_session
+
+        session = open_session("client", connect=connect, config_file=zenoh_config)
+    try:
+        return ViewerApp(session, port=port, host=host, close_session=own, **app_kwargs).start()
+    except BaseException:
+        if own:
+            session.close()
+        raise
+
+
+def run_viewer(*, connect: str | Sequence[str] | None = None, port: int = DEFAULT_PORT, host: str = "0.0.0.0",
+               zenoh_config: str | None = None, stop: threading.Event | None = None, **app_kwargs: Any) -> int:
+    """Run the viewer until Ctrl-C, SIGTERM or `stop` is set."""
+    stop = stop or threading.Event()
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    app = start_viewer(connect=connect, port=port, host=host, zenoh_config=zenoh_config, **app_kwargs)
+    print(f"[viewer] http://{'localhost' if host in ('0.0.0.0', '') else host}:{app.port}/ "
+          f"(zenoh {connect or os.environ.get('PRIOR_ZENOH_CONNECT') or 'default endpoint'})", flush=True)
+    try:
+        while not stop.wait(0.5):
+            pass
+    except KeyboardInterrupt:
+        pass
+    finally:
+        app.stop()
+    return 0
+
+
+def viewer_command(connect: str | Sequence[str] | None = None, port: int = DEFAULT_PORT, *,
+                   zenoh_config: str | None = None, host: str | None = None, python: str | None = None,
+                   extra: Sequence[str] = ()) -> list[str]:
+    """The argv that runs the viewer as its own process (`python -m services.viewer ...`)."""
+    cmd = [python or sys.executable, "-m", "services.viewer", "--port", str(int(port))]
+    if connect:
+        cmd += ["--connect", connect if isinstance(connect, str) else ",".join(connect)]
+    if zenoh_config:
+        cmd += ["--zenoh-config", str(zenoh_config)]
+    if host:
+        cmd += ["--host", host]
+    return cmd + list(extra)
+
+
+def spawn_viewer(connect: str | Sequence[str] | None = None, port: int = DEFAULT_PORT, *,
+                 zenoh_config: str | None = None, host: str | None = None, env: dict[str, str] | None = None,
+                 extra: Sequence[str] = (), **popen_kwargs: Any) -> subprocess.Popen:
+    """Start the viewer as a subprocess (for `prior up --viewer`); stop it with proc.terminate() (SIGTERM,
+    a clean shutdown) and proc.wait()."""
+    full_env = dict(os.environ if env is None else env)
+    full_env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO_ROOT), full_env.get("PYTHONPATH", "")) if p)
+    popen_kwargs.setdefault("cwd", str(REPO_ROOT))
+    return subprocess.Popen(viewer_command(connect, port, zenoh_config=zenoh_config, host=host, extra=extra),
+                            env=full_env, **popen_kwargs)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m services.viewer", description="PRIOR live viewer")
+    add_viewer_arguments(p)
+    return cmd_viewer(p.parse_args(argv))

@@ -1,0 +1,150 @@
+"""The viewer's scene pieces without a browser: terrain meshes from the description, Z1 geoms posed
+from qpos, frames decoded from the wire, Zenoh ingestion that never blocks, and the CLI."""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import mujoco
+import numpy as np
+import pytest
+import trimesh
+
+from prior_common.config.schema import PriorConfig
+from prior_common.protocol import keys
+from prior_common.protocol.codec import pack
+from prior_common.protocol.session import open_session
+from prior_common.robot import constants as C
+from prior_common.robot import z1
+from prior_common.terrain.grid import TerrainGrid
+from services.viewer import geometry as G
+from services.viewer.streams import StreamHub
+
+from .conftest import wait_for
+
+
+@pytest.fixture(scope="module")
+def description():
+    cfg = PriorConfig().terrain.model_copy(update={"rows": 3, "cols": 5})
+    return TerrainGrid(cfg).description()
+
+
+def test_terrain_tiles_rebuild_the_boxes_at_their_grid_origins(description):
+    tiles = G.terrain_tiles(description)
+    with_boxes = [t for t in description["tiles"] if len(t["box_pos"])]
+    assert len(tiles) == len(with_boxes) > 0
+    for mesh, t in zip(tiles, with_boxes):
+        assert (mesh.row, mesh.col) == (t["row"], t["col"])
+        assert mesh.origin == tuple(t["origin"]) == (t["row"] * description["tile_size"], t["col"] * description["tile_size"])
+        k = len(t["box_pos"])
+        assert mesh.vertices.shape == (8 * k, 3) and mesh.faces.shape == (12 * k, 3)
+        top = float(np.max(t["box_pos"][:, 2] + t["box_size"][:, 2]))
+        assert mesh.vertices[:, 2].max() == pytest.approx(top, abs=1e-5)
+        half = description["tile_size"] / 2
+        assert np.all(np.abs(mesh.vertices[:, :2]) <= half + 1e-4)  # clipped to the tile square
+    pos, colours = G.floor_instances(description)
+    assert pos.shape == (len(description["tiles"]), 3) and colours.shape == pos.shape and colours.dtype == np.uint8
+
+
+def test_primitive_meshes_are_closed_and_outward():
+    for (v, f), volume in [(G.box_mesh([0.1, 0.2, 0.3]), 8 * 0.1 * 0.2 * 0.3),
+                           (G.capsule_mesh(0.05, 0.2), np.pi * 0.05 ** 2 * 0.4 + 4 / 3 * np.pi * 0.05 ** 3),
+                           (G.uv_sphere(0.1), 4 / 3 * np.pi * 0.1 ** 3)]:
+        mesh = trimesh.Trimesh(v, f, process=True)  # merges the duplicated equator ring
+        assert mesh.is_winding_consistent
+        assert mesh.volume == pytest.approx(volume, rel=0.08)  # positive: faces point outward
+
+
+def test_robot_poser_matches_mujoco_and_builds_every_robot_geom():
+    model = z1.build_model()
+    geoms = G.robot_geoms(model)
+    robot = [g for g in range(model.ngeom) if model.geom_group[g] == C.ROBOT_GEOM_GROUP]
+    assert [g.geom_id for g in geoms] == robot
+    poser = G.RobotPoser(model, geoms)
+    rng = np.random.default_rng(0)
+    qpos = np.tile(model.key_qpos[0], (3, 1))
+    qpos[:, :3] += rng.normal(size=(3, 3))
+    quat = rng.normal(size=(3, 4))
+    qpos[:, 3:7] = quat / np.linalg.norm(quat, axis=1, keepdims=True)
+    qpos[:, 7:] += rng.normal(scale=0.3, size=(3, model.nq - 7))
+    poses = poser.poses(qpos.astype(np.float32))
+    data = mujoco.MjData(model)
+    for i in range(3):
+        data.qpos[:] = qpos[i].astype(np.float32)
+        mujoco.mj_forward(model, data)
+        np.testing.assert_allclose(poses.geom_pos[i], data.geom_xpos[robot], atol=1e-5)
+        for k, g in enumerate(robot):
+            m = np.zeros(9)
+            mujoco.mju_quat2Mat(m, poses.geom_wxyz[i, k])
+            np.testing.assert_allclose(m, data.geom_xmat[g], atol=1e-5)
+        cam = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, C.DEPTH_CAMERA)
+        np.testing.assert_allclose(poses.camera_pos[i], data.cam_xpos[cam], atol=1e-5)
+        # OpenCV frustum frame: +z is the MuJoCo camera's viewing direction (−z)
+        m = np.zeros(9)
+        mujoco.mju_quat2Mat(m, poses.camera_wxyz[i])
+        np.testing.assert_allclose(m.reshape(3, 3)[:, 2], -data.cam_xmat[cam].reshape(3, 3)[:, 2], atol=1e-5)
+
+
+def test_tile_origin_places_envs_side_by_side(description):
+    origins = G.tile_origin(description, np.array([[0, 0], [2, 3]]))
+    np.testing.assert_allclose(origins, [[0, 0], [2 * description["tile_size"], 3 * description["tile_size"]]])
+
+
+def test_stream_hub_keeps_the_latest_frame_and_never_blocks_the_publisher(router, client_session):
+    viewer_session = open_session("client", connect=router)
+    hub = StreamHub(viewer_session)
+    try:
+        hub.set_watching(True)
+        time.sleep(0.5)  # let the subscription propagate
+        t0 = time.monotonic()
+        for i in range(200):
+            client_session.put(keys.episodes("hub-a"), pack({"type": "episode_frame", "i": i}))
+        assert time.monotonic() - t0 < 5.0
+        wait_for(lambda: hub.frame("hub-a") is not None and hub.frame("hub-a").seq >= 100, 10, what="frames")
+        latest = wait_for(lambda: (f := hub.frame("hub-a")) and b"\xa1i\xcc\xc7" in f.payload and f, 10,
+                          what="the last frame (i = 199)")
+        assert latest.seq <= 200
+        assert "hub-a" in hub.servers()[1]
+        hub.set_watching(False)
+        assert not hub.watching
+    finally:
+        hub.close()
+        viewer_session.close()
+
+
+def test_cli_registers_viewer_and_builds_the_subprocess_command():
+    from services.viewer import cli
+
+    parser = argparse.ArgumentParser()
+    sub = parser.add_subparsers(dest="command")
+    cli.register(sub)
+    args = parser.parse_args(["viewer", "--connect", "tcp/127.0.0.1:7999", "--port", "8123",
+                              "--zenoh-config", "/tmp/z.json5"])
+    assert (args.connect, args.port, args.zenoh_config, args.func) == ("tcp/127.0.0.1:7999", 8123, "/tmp/z.json5",
+                                                                        cli.cmd_viewer)
+    cmd = cli.viewer_command("tcp/127.0.0.1:7999", 8123, zenoh_config="/tmp/z.json5")
+    assert cmd[1:] == ["-m", "services.viewer", "--port", "8123", "--connect", "tcp/127.0.0.1:7999",
+                       "--zenoh-config", "/tmp/z.json5"]
+
+
+def test_viewer_subprocess_serves_the_page_and_stops_on_sigterm(router):
+    import urllib.request
+
+    from services.viewer import cli
+
+    from .conftest import free_port
+
+    port = free_port()
+    proc = cli.spawn_viewer(router, port, host="127.0.0.1")
+    try:
+        def page():
+            try:
+                return urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2).read()
+            except OSError:
+                return None
+        body = wait_for(page, 40, poll_s=0.5, what="the viewer's HTTP page")
+        assert b"<html" in body.lower() or b"<!doctype" in body.lower()
+    finally:
+        proc.terminate()
+        assert proc.wait(timeout=20) == 0
