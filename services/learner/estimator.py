@@ -51,7 +51,8 @@ class DepthEncoder(nn.Module):
 
     def forward(self, depth_history: torch.Tensor) -> torch.Tensor:
         lead = depth_history.shape[:-3]
-        x = depth_history.reshape(-1, *depth_history.shape[-3:])
+        # channels_last: oneDNN's convolutions run ~2x faster forward and backward in that layout here
+        x = depth_history.reshape(-1, *depth_history.shape[-3:]).contiguous(memory_format=torch.channels_last)
         return self.project(self.cnn(x)).reshape(*lead, -1)
 
 

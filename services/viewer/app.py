@@ -12,9 +12,10 @@ sees the live scene again at once.
 
 Scene (z up, grid frame: tile (row, col) centred at x = row·tile_size, y = col·tile_size):
   /terrain/floor             one quad per tile (batched), coloured by terrain type and level
-  /terrain/tiles/r{R}_c{C}   the tile's boxes merged into one mesh
+  /terrain/tiles/r{R}_c{C}   the tile's boxes as one mesh (their visible surface, no overdraw)
   /terrain/labels/...        terrain type per column, level per row
-  /robots/<geom>             one batched mesh per Z1 geom, one instance per watched env
+  /robots/{spheres,boxes,cylinders}  the Z1's geoms as scaled unit primitives (capsule = cylinder +
+                             2 spheres), three batched meshes for all watched envs
   /selected/...              depth-camera frustum, height-scan points, velocity arrows
 """
 
@@ -148,7 +149,7 @@ class ViewerApp:
     """Live browser viewer of PRIOR training (see the module docstring)."""
 
     def __init__(self, session: zenoh.Session, port: int = 8080, host: str = "0.0.0.0", *, max_fps: float = 30.0,
-                 panel_hz: float = 10.0, plot_hz: float = 4.0, history_s: float = 60.0,
+                 panel_hz: float = 5.0, plot_hz: float = 2.0, history_s: float = 60.0,
                  idle_unsubscribe: bool = True, shadows: bool = False, close_session: bool = False,
                  verbose: bool = False):
         self.session = session
@@ -165,6 +166,7 @@ class ViewerApp:
         model = z1.build_model()
         self.robot_geoms = G.robot_geoms(model)
         self.poser = G.RobotPoser(model, self.robot_geoms)
+        self.robot_batches = G.robot_primitives(self.robot_geoms)
         self.depth_lut = _colormap("turbo_r")
         self.scan_lut = _colormap("viridis")
 
@@ -197,6 +199,7 @@ class ViewerApp:
         self._estimate_seq = 0
         self._estimate: dict | None = None
         self._last_panel = 0.0
+        self._last_overlay = 0.0
         self._last_plot = 0.0
         self._last_status_panel = 0.0
         self._cam_target: np.ndarray | None = None
@@ -509,12 +512,12 @@ class ViewerApp:
             v, f = G.quad_mesh(ts / 2, ts / 2)
             wxyz = np.tile([1.0, 0.0, 0.0, 0.0], (pos.shape[0], 1))
             self._add("/terrain/floor", scene.add_batched_meshes_simple(
-                "/terrain/floor", v, f, wxyz, pos, batched_colors=colors, lod="off", side="double",
-                cast_shadow=False, receive_shadow=True))
+                "/terrain/floor", v, f, wxyz, pos, batched_colors=colors, lod="off", material="toon3",
+                cast_shadow=False, receive_shadow=False))
         for tile in G.terrain_tiles(desc):
             name = f"/terrain/tiles/r{tile.row}_c{tile.col}"
             self._add(name, scene.add_mesh_simple(
-                name, tile.vertices, tile.faces, color=tile.color, flat_shading=True, side="double",
+                name, tile.vertices, tile.faces, color=tile.color, material="toon3",
                 position=(tile.origin[0], tile.origin[1], 0.0), cast_shadow=False))
         # labels: terrain type per column (before row 0), level per row (beside col 0)
         kinds = desc.get("kinds") or []
@@ -551,21 +554,24 @@ class ViewerApp:
         rebuild = n != self._robot_count
         recolor = rebuild or sel != self._robot_selected
         with self.server.atomic():
-            for k, geom in enumerate(self.robot_geoms):
-                name = f"/robots/{geom.name}"
-                base = np.array(geom.color, float) * 0.45 + np.array(ROBOT_TINT) * 0.55
-                colors = np.tile(base, (n, 1))
-                if sel >= 0:
-                    colors[sel] = np.array(SELECTED_COLOR) * 0.8 + np.array(geom.color) * 0.2
-                colors = colors.astype(np.uint8)
+            for b in self.robot_batches:
+                name = f"/robots/{b.kind}s"
+                pos, wxyz = b.place(poses, offset)
+                if recolor:
+                    base = (b.color.astype(float) * 0.45 + np.array(ROBOT_TINT) * 0.55)
+                    colors = np.tile(base, (n, 1))
+                    if sel >= 0:
+                        m = b.color.shape[0]
+                        colors[sel * m:(sel + 1) * m] = np.array(SELECTED_COLOR) * 0.8 + b.color * 0.2
+                    colors = colors.astype(np.uint8)
                 if rebuild:
                     self._add(name, scene.add_batched_meshes_simple(
-                        name, geom.vertices, geom.faces, poses.geom_wxyz[:, k], gpos[:, k], batched_colors=colors,
-                        lod="off", flat_shading=False, cast_shadow=False))
+                        name, b.vertices, b.faces, wxyz, pos, batched_scales=np.tile(b.scale, (n, 1)),
+                        batched_colors=colors, lod="off", cast_shadow=False, receive_shadow=False))
                 else:
                     h = self._nodes[name]
-                    h.batched_positions = gpos[:, k].astype(np.float32)
-                    h.batched_wxyzs = poses.geom_wxyz[:, k].astype(np.float32)
+                    h.batched_positions = pos
+                    h.batched_wxyzs = wxyz
                     if recolor:
                         h.batched_colors = colors
             self._robot_count, self._robot_selected = n, sel
@@ -594,6 +600,9 @@ class ViewerApp:
         c, s = math.cos(yaw), math.sin(yaw)
         self._cam_target = base.copy()
         self._cam_yaw = yaw
+        if time.monotonic() - self._last_overlay < self.panel_period:
+            return
+        self._last_overlay = time.monotonic()
         # height scan points (true terrain height around the base), coloured like the panel
         if frame.height_scan is not None and int(frame.selected) == int(frame.env_ids[sel]):
             scan = np.asarray(frame.height_scan, np.float64).reshape(-1)

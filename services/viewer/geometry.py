@@ -17,6 +17,7 @@ import mujoco
 import numpy as np
 
 from prior_common.robot import constants as C
+from prior_common.terrain.geometry import heights_from_boxes
 
 # ----------------------------------------------------------------------------- primitive meshes
 
@@ -142,6 +143,8 @@ class RobotGeom:
     vertices: np.ndarray
     faces: np.ndarray
     color: tuple[int, int, int]
+    kind: int = mujoco.mjtGeom.mjGEOM_SPHERE
+    size: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 def robot_geoms(model: mujoco.MjModel, group: int = C.ROBOT_GEOM_GROUP) -> list[RobotGeom]:
@@ -167,7 +170,82 @@ def robot_geoms(model: mujoco.MjModel, group: int = C.ROBOT_GEOM_GROUP) -> list[
             name = f"{body}_g{g}"
         rgba = model.geom_rgba[g]
         color = tuple(int(round(255 * float(c))) for c in rgba[:3])
-        out.append(RobotGeom(name, g, v, f, color))  # type: ignore[arg-type]
+        out.append(RobotGeom(name, g, v, f, color, kind, tuple(float(x) for x in size[:3])))  # type: ignore[arg-type]
+    return out
+
+
+UNIT_MESHES = {  # unit primitives the batches scale per instance
+    "sphere": uv_sphere(1.0, n_lat=10, n_lon=14),
+    "box": box_mesh([1.0, 1.0, 1.0]),
+    # an open cylinder of radius 1 from z = −1 to 1 (the capsule's end spheres close it)
+    "cylinder": None,
+}
+
+
+def _unit_cylinder(n: int = 14) -> tuple[np.ndarray, np.ndarray]:
+    a = 2 * np.pi * np.arange(n) / n
+    ring = np.stack([np.cos(a), np.sin(a)], 1)
+    v = np.concatenate([np.c_[ring, -np.ones(n)], np.c_[ring, np.ones(n)]]).astype(np.float32)
+    j, jn = np.arange(n), (np.arange(n) + 1) % n
+    f = np.concatenate([np.stack([j, jn, n + jn], 1), np.stack([j, n + jn, n + j], 1)]).astype(np.uint32)
+    return v, f
+
+
+UNIT_MESHES["cylinder"] = _unit_cylinder()
+
+
+@dataclass
+class PrimitiveBatch:
+    """Every robot part of one primitive kind, as instances of a unit mesh (one batched scene node).
+
+    Instance m follows robot geom `geom_index[m]`, shifted `offset_z[m]` along the geom's z axis (the
+    end spheres of a capsule) and scaled by `scale[m]` (radius, or box half sizes, or (r, r, half
+    length) for a capsule's cylinder)."""
+
+    kind: str
+    vertices: np.ndarray
+    faces: np.ndarray
+    geom_index: np.ndarray  # (M,) into the robot_geoms list
+    offset_z: np.ndarray  # (M,)
+    scale: np.ndarray  # (M, 3)
+    color: np.ndarray  # (M, 3) uint8
+
+    def place(self, poses: RobotPoses, offset: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World positions (n·M, 3) and orientations (n·M, 4), env-major, of every instance for n envs."""
+        pos = poses.geom_pos[:, self.geom_index]  # (n, M, 3)
+        if np.any(self.offset_z):
+            axis = poses.geom_mat[:, self.geom_index, :, 2]  # (n, M, 3): the geoms' z axes
+            pos = pos + axis * self.offset_z[None, :, None]
+        pos = pos + np.asarray(offset, np.float64).reshape(-1, 1, 3)
+        wxyz = poses.geom_wxyz[:, self.geom_index]
+        return pos.reshape(-1, 3).astype(np.float32), wxyz.reshape(-1, 4).astype(np.float32)
+
+
+def robot_primitives(geoms: list[RobotGeom]) -> list[PrimitiveBatch]:
+    """Group the robot geoms into at most three batches (spheres, boxes, cylinders): a capsule is a
+    cylinder and two spheres. Three scene nodes for any number of robots keeps updates cheap."""
+    parts: dict[str, list[tuple[int, float, tuple[float, float, float], tuple[int, int, int]]]] = {
+        "sphere": [], "box": [], "cylinder": []}
+    for k, g in enumerate(geoms):
+        r, hl = g.size[0], g.size[1]
+        if g.kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+            parts["sphere"].append((k, 0.0, (r, r, r), g.color))
+        elif g.kind == mujoco.mjtGeom.mjGEOM_BOX:
+            parts["box"].append((k, 0.0, g.size, g.color))
+        elif g.kind in (mujoco.mjtGeom.mjGEOM_CAPSULE, mujoco.mjtGeom.mjGEOM_CYLINDER):
+            parts["cylinder"].append((k, 0.0, (r, r, hl), g.color))
+            if g.kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
+                parts["sphere"].append((k, hl, (r, r, r), g.color))
+                parts["sphere"].append((k, -hl, (r, r, r), g.color))
+    out = []
+    for kind, rows in parts.items():
+        if not rows:
+            continue
+        v, f = UNIT_MESHES[kind]
+        out.append(PrimitiveBatch(kind, v, f, np.array([r[0] for r in rows], np.int64),
+                                  np.array([r[1] for r in rows], np.float64),
+                                  np.array([r[2] for r in rows], np.float32),
+                                  np.array([r[3] for r in rows], np.uint8)))
     return out
 
 
@@ -175,6 +253,7 @@ def robot_geoms(model: mujoco.MjModel, group: int = C.ROBOT_GEOM_GROUP) -> list[
 class RobotPoses:
     geom_pos: np.ndarray  # (n, G, 3) world (sim frame) positions
     geom_wxyz: np.ndarray  # (n, G, 4)
+    geom_mat: np.ndarray  # (n, G, 3, 3)
     camera_pos: np.ndarray | None  # (n, 3)
     camera_wxyz: np.ndarray | None  # (n, 4), OpenCV convention (+z forward, y down)
 
@@ -218,7 +297,7 @@ class RobotPoser:
                 cpos[i] = d.cam_xpos[self.camera_id]
                 cmat[i] = d.cam_xmat[self.camera_id].reshape(3, 3)
         cam_wxyz = mat_to_wxyz(cmat @ MJ_TO_CV) if cmat is not None else None
-        return RobotPoses(gpos, mat_to_wxyz(gmat), cpos, cam_wxyz)
+        return RobotPoses(gpos, mat_to_wxyz(gmat), gmat, cpos, cam_wxyz)
 
 
 # ----------------------------------------------------------------------------- terrain
@@ -239,6 +318,81 @@ def tile_color(kind: str, level: int, rows: int) -> tuple[int, int, int]:
     return tuple(int(round(a + (b - a) * t)) for a, b in zip(easy, hard))  # type: ignore[return-value]
 
 
+def _quads(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Quads (Q, 4, 3), corners counter-clockwise seen from the front → (vertices, faces)."""
+    q = corners.shape[0]
+    v = corners.reshape(-1, 3).astype(np.float32)
+    base = (4 * np.arange(q, dtype=np.uint32))[:, None]
+    f = np.concatenate([base + np.array([0, 1, 2], np.uint32), base + np.array([0, 2, 3], np.uint32)], axis=1)
+    return v, f.reshape(-1, 3)
+
+
+def heightfield_mesh(box_pos: np.ndarray, box_size: np.ndarray, half: float,
+                     min_height: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+    """The visible surface of a tile's boxes (axis-aligned, standing on the floor z = 0) as one mesh:
+    the tile square is cut along every box edge, each cell gets the highest box top over it, and the
+    mesh holds the cells' tops above the floor and the vertical faces where neighbouring heights
+    differ (down to the floor at the tile border). Nothing is drawn twice (no nested or buried box
+    faces), which keeps a software rasteriser fast; all faces point outward (front side)."""
+    pos = np.asarray(box_pos, np.float64).reshape(-1, 3)
+    size = np.asarray(box_size, np.float64).reshape(-1, 3)
+    keep = np.all(size > 0, axis=1)
+    pos, size = pos[keep], size[keep]
+    if pos.shape[0] == 0:
+        return np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint32)
+    edges = []
+    for axis in (0, 1):
+        e = np.concatenate([pos[:, axis] - size[:, axis], pos[:, axis] + size[:, axis], [-half, half]])
+        e = np.unique(np.round(np.clip(e, -half, half), 6))
+        edges.append(e)
+    xs, ys = edges
+    cx, cy = (xs[:-1] + xs[1:]) / 2, (ys[:-1] + ys[1:]) / 2
+    gx, gy = np.meshgrid(cx, cy, indexing="ij")
+    h = heights_from_boxes(pos, size, np.stack([gx.ravel(), gy.ravel()], -1)).reshape(gx.shape)
+    h = np.where(h > min_height, h, 0.0)
+    quads = []
+    # tops, facing +z: per x-column, runs of cells of equal height along y become one quad
+    ny = h.shape[1]
+    start = np.ones_like(h, dtype=bool)
+    start[:, 1:] = h[:, 1:] != h[:, :-1]
+    i, j0 = np.nonzero(start & (h > 0))
+    if i.size:
+        run_id = np.cumsum(start.ravel()).reshape(h.shape) - 1  # run index of every cell
+        last = np.zeros(run_id.max() + 1, np.int64)
+        jj = np.broadcast_to(np.arange(ny), h.shape)
+        np.maximum.at(last, run_id.ravel(), jj.ravel())
+        j1 = last[run_id[i, j0]]
+        x0, x1, y0, y1, z = xs[i], xs[i + 1], ys[j0], ys[j1 + 1], h[i, j0]
+        quads.append(np.stack([np.stack([x0, y0, z], -1), np.stack([x1, y0, z], -1),
+                               np.stack([x1, y1, z], -1), np.stack([x0, y1, z], -1)], 1))
+    # faces at x = const between cells (i, j) and (i + 1, j), with the floor outside the tile
+    hp = np.pad(h, ((1, 1), (0, 0)))
+    a, b = hp[:-1], hp[1:]  # (nx + 1, ny): height on the −x side and on the +x side of x-line k
+    k, j = np.nonzero(a != b)
+    if k.size:
+        x, y0, y1 = xs[k], ys[j], ys[j + 1]
+        lo, hi = np.minimum(a[k, j], b[k, j]), np.maximum(a[k, j], b[k, j])
+        plus = a[k, j] > b[k, j]  # the high side is −x: the face looks toward +x
+        c = np.stack([np.stack([x, y0, lo], -1), np.stack([x, y1, lo], -1),
+                      np.stack([x, y1, hi], -1), np.stack([x, y0, hi], -1)], 1)  # this order faces +x
+        c[~plus] = c[~plus][:, ::-1]
+        quads.append(c)
+    hp = np.pad(h, ((0, 0), (1, 1)))
+    a, b = hp[:, :-1], hp[:, 1:]  # (nx, ny + 1): height on the −y side and on the +y side of y-line k
+    i, k = np.nonzero(a != b)
+    if i.size:
+        y, x0, x1 = ys[k], xs[i], xs[i + 1]
+        lo, hi = np.minimum(a[i, k], b[i, k]), np.maximum(a[i, k], b[i, k])
+        plus = a[i, k] > b[i, k]  # the high side is −y: the face looks toward +y
+        c = np.stack([np.stack([x0, y, lo], -1), np.stack([x1, y, lo], -1),
+                      np.stack([x1, y, hi], -1), np.stack([x0, y, hi], -1)], 1)  # this order faces −y
+        c[plus] = c[plus][:, ::-1]
+        quads.append(c)
+    if not quads:
+        return np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint32)
+    return _quads(np.concatenate(quads))
+
+
 @dataclass
 class TileMesh:
     row: int
@@ -252,8 +406,10 @@ class TileMesh:
 
 
 def terrain_tiles(description: dict) -> list[TileMesh]:
-    """Merged box meshes per tile from a TerrainGrid description (tiles without boxes are skipped)."""
+    """One mesh per tile from a TerrainGrid description: the visible surface of its boxes
+    (heightfield_mesh), in the tile frame; tiles without boxes (plane) are skipped."""
     rows = int(description.get("rows", 1))
+    half = float(description.get("tile_size", 8.0)) / 2
     out = []
     for t in description.get("tiles", []):
         pos = np.asarray(t.get("box_pos", np.zeros((0, 3))), np.float32).reshape(-1, 3)
@@ -262,7 +418,9 @@ def terrain_tiles(description: dict) -> list[TileMesh]:
         pos, size = pos[keep], size[keep]
         if pos.shape[0] == 0:
             continue
-        v, f = boxes_mesh(pos, size)
+        v, f = heightfield_mesh(pos, size, half)
+        if f.shape[0] == 0:
+            continue
         kind, level = str(t.get("kind", "?")), int(t.get("level", t.get("row", 0)))
         origin = tuple(float(x) for x in t.get("origin", (0.0, 0.0)))[:2]
         out.append(TileMesh(int(t.get("row", 0)), int(t.get("col", 0)), kind, level, origin, v, f,

@@ -17,6 +17,7 @@ from prior_common.protocol.codec import pack
 from prior_common.protocol.session import open_session
 from prior_common.robot import constants as C
 from prior_common.robot import z1
+from prior_common.terrain.geometry import heights_from_boxes
 from prior_common.terrain.grid import TerrainGrid
 from services.viewer import geometry as G
 from services.viewer.streams import StreamHub
@@ -30,19 +31,38 @@ def description():
     return TerrainGrid(cfg).description()
 
 
-def test_terrain_tiles_rebuild_the_boxes_at_their_grid_origins(description):
+def test_terrain_tiles_are_the_visible_surface_of_the_boxes_at_their_grid_origins(description):
     tiles = G.terrain_tiles(description)
     with_boxes = [t for t in description["tiles"] if len(t["box_pos"])]
     assert len(tiles) == len(with_boxes) > 0
+    rng = np.random.default_rng(0)
     for mesh, t in zip(tiles, with_boxes):
         assert (mesh.row, mesh.col) == (t["row"], t["col"])
-        assert mesh.origin == tuple(t["origin"]) == (t["row"] * description["tile_size"], t["col"] * description["tile_size"])
-        k = len(t["box_pos"])
-        assert mesh.vertices.shape == (8 * k, 3) and mesh.faces.shape == (12 * k, 3)
-        top = float(np.max(t["box_pos"][:, 2] + t["box_size"][:, 2]))
-        assert mesh.vertices[:, 2].max() == pytest.approx(top, abs=1e-5)
-        half = description["tile_size"] / 2
+        assert mesh.origin == tuple(t["origin"]) == (t["row"] * description["tile_size"],
+                                                     t["col"] * description["tile_size"])
+        pos, size, half = t["box_pos"], t["box_size"], description["tile_size"] / 2
         assert np.all(np.abs(mesh.vertices[:, :2]) <= half + 1e-4)  # clipped to the tile square
+        quads = mesh.vertices.reshape(-1, 4, 3).astype(np.float64)
+        normal = np.cross(quads[:, 1] - quads[:, 0], quads[:, 2] - quads[:, 0])
+        normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+        top, wall = normal[:, 2] > 0.999, np.abs(normal[:, 2]) < 1e-6
+        assert np.all(top | wall)  # only tops facing up and vertical faces
+        # every top sits at the terrain height inside it (sampled off the seams)
+        f = rng.uniform(0.2, 0.8, (int(top.sum()), 2))
+        lo, hi = quads[top].min(1), quads[top].max(1)
+        inside = lo[:, :2] + f * (hi[:, :2] - lo[:, :2])
+        np.testing.assert_allclose(heights_from_boxes(pos, size, inside), quads[top, 0, 2], atol=1e-4)
+        # the tops cover exactly the area above the floor
+        area = np.prod(hi[:, :2] - lo[:, :2], axis=1).sum()
+        grid = (np.stack(np.meshgrid(*(np.linspace(-half, half, 201)[:-1] + half / 200,) * 2, indexing="ij"), -1)
+                .reshape(-1, 2))
+        covered = (heights_from_boxes(pos, size, grid) > 0).mean() * (2 * half) ** 2
+        assert area == pytest.approx(covered, rel=0.03, abs=0.05)
+        # vertical faces face the low side: in front the terrain is at most their bottom, behind at least their top
+        centre = quads[wall].mean(1)
+        front = heights_from_boxes(pos, size, centre[:, :2] + 1e-3 * normal[wall, :2])
+        back = heights_from_boxes(pos, size, centre[:, :2] - 1e-3 * normal[wall, :2])
+        assert np.all(front <= quads[wall, :, 2].min(1) + 1e-4) and np.all(back >= quads[wall, :, 2].max(1) - 1e-4)
     pos, colours = G.floor_instances(description)
     assert pos.shape == (len(description["tiles"]), 3) and colours.shape == pos.shape and colours.dtype == np.uint8
 
