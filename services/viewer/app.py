@@ -555,7 +555,7 @@ class ViewerApp:
         recolor = rebuild or sel != self._robot_selected
         with self.server.atomic():
             for b in self.robot_batches:
-                name = f"/robots/{b.kind}s"
+                name = f"/robots/{b.node}"
                 pos, wxyz = b.place(poses, offset)
                 if recolor:
                     base = (b.color.astype(float) * 0.45 + np.array(ROBOT_TINT) * 0.55)

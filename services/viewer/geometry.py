@@ -210,11 +210,15 @@ class PrimitiveBatch:
     scale: np.ndarray  # (M, 3)
     color: np.ndarray  # (M, 3) uint8
 
+    @property
+    def node(self) -> str:
+        return {"sphere": "spheres", "box": "boxes", "cylinder": "cylinders"}[self.kind]
+
     def place(self, poses: RobotPoses, offset: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World positions (n·M, 3) and orientations (n·M, 4), env-major, of every instance for n envs."""
         pos = poses.geom_pos[:, self.geom_index]  # (n, M, 3)
         if np.any(self.offset_z):
-            axis = poses.geom_mat[:, self.geom_index, :, 2]  # (n, M, 3): the geoms' z axes
+            axis = poses.geom_mat[:, self.geom_index][..., 2]  # (n, M, 3): the geoms' z axes
             pos = pos + axis * self.offset_z[None, :, None]
         pos = pos + np.asarray(offset, np.float64).reshape(-1, 1, 3)
         wxyz = poses.geom_wxyz[:, self.geom_index]

@@ -1,9 +1,10 @@
-"""A short seeded learning run on the real in-process LocomotionEnv (flat plane, 32 envs, no depth).
+"""A short seeded learning run on the real in-process LocomotionEnv: the paper's reward set on a flat
+plane, 32 envs, no depth, no randomisation.
 
-With the env's full reward set, the early gains of PPO are the robot falling less and moving less
-jerkily as the action noise shrinks. Measured over seeds 0-5 (40 iterations, 30 k env steps,
-~15 s on 2 idle cores): the mean per-step reward of the last 10 iterations exceeds that of
-iterations 2-11 by 0.016-0.023 (from about -0.076), and the action std falls from 1.0 to ~0.80.
+The early gains of PPO there are the robot falling less and moving less jerkily as the action
+noise shrinks. Measured over seeds 0-5 (40 iterations, 30 k env steps, 15-25 s on 2 shared
+cores): the mean per-step reward of the last 10 iterations exceeds that of iterations 2-11 by
+0.012-0.023 (seed 0: 0.017, from about -0.076), and the action std falls from 1.0 to 0.80-0.83.
 The test asserts half the smallest rise.
 """
 
@@ -15,14 +16,16 @@ from services.learner.runner import LearnerRunner
 from services.learner.vec_env import LocalVecEnv
 from tests.learner.helpers import small_config
 
-REWARD_RISE = 0.008
+REWARD_RISE = 0.006
 ITERATIONS = 40
 
 
 def test_per_step_reward_rises_on_the_flat_plane():
     seed = 0
-    cfg = load_preset("flat-blind", {"seed": seed, "terrain": {"rows": 2, "cols": 1}, "env": {"num_threads": 1},
-                                     "randomization": {"enabled": False}})
+    plane = {"pyramid_stairs": 0.0, "inverted_stairs": 0.0, "boxes": 0.0, "plane": 1.0, "gaps": 0.0}
+    cfg = load_preset("paper", {"seed": seed, "terrain": {"rows": 2, "cols": 1, "proportions": plane},
+                                "sensors": {"depth": {"enabled": False}}, "env": {"num_threads": 1, "curriculum": False},
+                                "randomization": {"enabled": False}})
     env = LocalVecEnv(LocomotionEnv(cfg, num_envs=32))
     learner = small_config(use_depth=False, num_steps_per_env=24, num_learning_epochs=4, num_mini_batches=2,
                            seed=seed, entropy_coef=0.0, schedule="fixed", learning_rate=3e-3)

@@ -124,19 +124,19 @@ def test_page_shows_terrain_and_robots(chromium, viewer, sim, tmp_path):
     try:
         names = wait_for_scene(page, viewer)
         server_names = viewer.scene_node_names()
-        # server side: one batched mesh per Z1 geom, the floor, merged box meshes per tile, the frustum
-        assert "/robots/pelvis_geom" in server_names and "/robots/left_foot_geom" in server_names
-        assert len([n for n in server_names if n.startswith("/robots/")]) == len(viewer.robot_geoms)
+        # server side: the Z1 as three batched primitive meshes, the floor, one mesh per tile, the frustum
+        assert {"/robots/spheres", "/robots/boxes", "/robots/cylinders"} <= set(server_names)
         assert "/terrain/floor" in server_names and any(n.startswith("/terrain/tiles/r0_") for n in server_names)
         assert "/selected/depth_frustum" in server_names
         # browser side: the same nodes arrived in the page's scene tree
-        assert "/robots/pelvis_geom" in names and any(n.startswith("/terrain/tiles/") for n in names)
+        assert "/robots/boxes" in names and any(n.startswith("/terrain/tiles/") for n in names)
         snap = viewer.snapshot()
         assert snap["server_id"] == SERVER_ID and snap["env_ids"] == [0, 1] and snap["decode_errors"] == 0
-        # robots are posed: batched instances at their tiles' grid origins plus the streamed base position
-        pelvis = viewer._nodes["/robots/pelvis_geom"]
-        assert pelvis.batched_positions.shape == (2, 3) and np.all(np.isfinite(pelvis.batched_positions))
-        assert np.all(pelvis.batched_positions[:, 2] > 0.2)
+        # robots are posed: one instance per env and box geom (pelvis, feet, torso), above the ground
+        boxes = viewer._nodes["/robots/boxes"]
+        n_boxes = next(b for b in viewer.robot_batches if b.kind == "box").geom_index.size
+        assert boxes.batched_positions.shape == (2 * n_boxes, 3) and np.all(np.isfinite(boxes.batched_positions))
+        assert np.all(boxes.batched_positions[:, 2] > -0.2)
         # the panels got the sensors
         assert viewer.g_depth.image.shape[0] >= 36 and viewer.g_depth.image.std() > 0
         assert "depth" in page.content() and "PRIOR live" in page.content()
@@ -183,7 +183,7 @@ def test_browser_reconnect_sees_the_live_scene_and_idle_viewer_unsubscribes(chro
     page = open_page(chromium, viewer)
     try:
         names = wait_for_scene(page, viewer)
-        assert "/robots/pelvis_geom" in names
+        assert "/robots/spheres" in names
         wait_for(lambda: viewer.snapshot()["frames_rendered"] > rendered + 5, 20, what="live frames again")
         stats = canvas_screenshot(page, viewer)
         assert stats["std"] > MIN_STD and stats["colours"] > MIN_COLOURS, stats

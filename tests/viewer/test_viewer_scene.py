@@ -106,6 +106,31 @@ def test_robot_poser_matches_mujoco_and_builds_every_robot_geom():
         np.testing.assert_allclose(m.reshape(3, 3)[:, 2], -data.cam_xmat[cam].reshape(3, 3)[:, 2], atol=1e-5)
 
 
+def test_primitive_batches_cover_every_geom_and_put_capsule_ends_at_fromto():
+    model = z1.build_model()
+    geoms = G.robot_geoms(model)
+    batches = {b.kind: b for b in G.robot_primitives(geoms)}
+    kinds = [g.kind for g in geoms]
+    n_caps = kinds.count(mujoco.mjtGeom.mjGEOM_CAPSULE)
+    assert batches["box"].geom_index.size == kinds.count(mujoco.mjtGeom.mjGEOM_BOX)
+    assert batches["cylinder"].geom_index.size == n_caps
+    assert batches["sphere"].geom_index.size == kinds.count(mujoco.mjtGeom.mjGEOM_SPHERE) + 2 * n_caps
+    poses = G.RobotPoser(model, geoms).poses(model.key_qpos[:1])
+    offset = np.array([[16.0, 8.0, 0.0]])
+    pos, wxyz = batches["sphere"].place(poses, offset)
+    assert pos.shape == (batches["sphere"].geom_index.size, 3) and wxyz.shape == (pos.shape[0], 4)
+    # the capsule ends: geom centre ± half length along its axis, shifted to the tile
+    data = mujoco.MjData(model)
+    data.qpos[:] = model.key_qpos[0]
+    mujoco.mj_kinematics(model, data)
+    b = batches["sphere"]
+    for m in np.flatnonzero(b.offset_z):
+        g = geoms[b.geom_index[m]]
+        end = data.geom_xpos[g.geom_id] + b.offset_z[m] * data.geom_xmat[g.geom_id].reshape(3, 3)[:, 2]
+        np.testing.assert_allclose(pos[m], end + offset[0], atol=1e-5)
+        assert abs(b.offset_z[m]) == pytest.approx(g.size[1])
+
+
 def test_tile_origin_places_envs_side_by_side(description):
     origins = G.tile_origin(description, np.array([[0, 0], [2, 3]]))
     np.testing.assert_allclose(origins, [[0, 0], [2 * description["tile_size"], 3 * description["tile_size"]]])

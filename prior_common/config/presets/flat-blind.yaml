@@ -38,3 +38,4 @@ rewards:
 learner:
   use_depth: false
   max_iterations: 3000
+  num_threads: 1  # torch: on 2 shared cores one thread updates faster than two (the env has its own pool)
