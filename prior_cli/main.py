@@ -8,7 +8,12 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+
+# Idle OpenMP threads of torch must sleep, not spin: on a few cores they would take the CPU
+# from the sim servers and the env's own thread pool. Set before torch is first imported.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 COMMAND_MODULES = (
     "prior_cli.sim",  # sim export-mjcf | snapshot

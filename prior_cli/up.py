@@ -43,7 +43,8 @@ def plan(args) -> list[tuple[str, list[str]]]:
     envs = args.envs or max(1, cfg.env.num_envs // max(args.workers, 1))
     shared = ["--preset", args.preset] + [x for o in args.overrides for x in ("--set", o)]
     zcfg = ["--zenoh-config", args.zenoh_config] if args.zenoh_config else []
-    learner = ["learner", "--listen", args.listen, "--out", args.out, *shared, *zcfg]
+    learner = ["learner", "--listen", args.listen, "--out", args.out, "--min-servers", str(args.workers), *shared,
+               *zcfg]
     if args.iterations is not None:
         learner += ["--iterations", str(args.iterations)]
     if args.resume:

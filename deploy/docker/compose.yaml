@@ -21,7 +21,7 @@ services:
 
   learner:
     <<: *prior
-    command: ["learner", "--mode", "client", "--preset", "${PRIOR_PRESET:-cpu-small}", "--out", "/runs/compose"]
+    command: ["learner", "--connect", "tcp/router:7447", "--preset", "${PRIOR_PRESET:-cpu-small}", "--out", "/runs/compose"]
     depends_on: [router]
     volumes: ["../../runs:/runs"]
     restart: "no"

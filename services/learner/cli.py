@@ -17,7 +17,11 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("learner", help="train over Zenoh: embedded router, sim servers connect to it")
     p.add_argument("--listen", default=None, metavar="ENDPOINT",
                    help="router endpoint(s), comma separated (default $PRIOR_ZENOH_LISTEN or tcp/127.0.0.1:7447)")
+    p.add_argument("--connect", default=None, metavar="ENDPOINT",
+                   help="join an external router as a client instead of embedding one (docker compose)")
     p.add_argument("--zenoh-config", default=None, metavar="FILE", help="Zenoh json5 config (auth, TLS)")
+    p.add_argument("--min-servers", type=int, default=1, help="wait for this many sim servers before iteration 1")
+    p.add_argument("--wait-servers", type=float, default=120.0, help="seconds to wait for --min-servers")
     p.add_argument("--out", default=None, help="run folder (default runs/<preset name>)")
     p.add_argument("--iterations", type=int, default=None,
                    help="stop after this many iterations in total (default learner.max_iterations)")
@@ -68,11 +72,19 @@ def cmd_learner(args: argparse.Namespace) -> int:
 
     cfg = learner_config_from_args(args)
     out = Path(args.out or f"runs/{cfg.name}")
-    session = open_router(args.listen, config_file=args.zenoh_config)
-    env = RemoteVecEnv(session)
+    if args.connect:
+        from prior_common.protocol.session import open_session
+
+        session = open_session("client", connect=args.connect, config_file=args.zenoh_config)
+    else:
+        session = open_router(args.listen, config_file=args.zenoh_config)
+    env = RemoteVecEnv(session, min_servers=args.min_servers, wait_for_servers_s=args.wait_servers)
+    env.sync_membership()
     on_iteration, on_estimates = publishers(session, env)
+    first_env_of_each_server = [m.start for m in getattr(env, "members", [])] or [0]
     runner = LearnerRunner(env, cfg.learner, out_dir=out, config_json=cfg.model_dump_json(),
-                           on_iteration=on_iteration, on_estimates=on_estimates)
+                           on_iteration=on_iteration, on_estimates=on_estimates,
+                           estimate_env_ids=first_env_of_each_server)
     try:
         if args.resume and (out / "checkpoints" / LATEST).exists():
             print(f"[learner] resuming from {out / 'checkpoints' / LATEST} at iteration "

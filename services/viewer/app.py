@@ -66,6 +66,15 @@ def _colormap(name: str) -> np.ndarray:
         return np.stack([ramp] * 3, axis=1)
 
 
+def _height_colour_index(height: np.ndarray, reference: np.ndarray, min_span: float = 0.4) -> np.ndarray:
+    """Terrain heights → [0, 1] for a colour map: the reference's median at 0.5 (flat ground is mid
+    colour), a span of at least `min_span` metres."""
+    ref = np.asarray(reference, np.float64)
+    mid = float(np.median(ref))
+    span = max(float(np.ptp(ref)), min_span)
+    return np.clip(0.5 + (np.asarray(height, np.float64) - mid) / span, 0.0, 1.0)
+
+
 def _cfg_get(config: dict, path: str, default: Any) -> Any:
     node: Any = config
     for part in path.split("."):
@@ -612,12 +621,11 @@ class ViewerApp:
                 world[:, 0] = base[0] + c * pts[:, 0] - s * pts[:, 1]
                 world[:, 1] = base[1] + s * pts[:, 0] + c * pts[:, 1]
                 world[:, 2] = base[2] - sp.scan_offset - scan + 0.01
-                v = (-scan - (-scan).min()) / max(np.ptp(scan), 0.2)
-                colors = self.scan_lut[np.clip((v * 255).astype(int), 0, 255)]
+                colors = self.scan_lut[(_height_colour_index(-scan, -scan) * 255).astype(np.uint8)]
                 name = "/selected/height_scan"
                 h = self._nodes.get(name)
                 if h is None or h.points.shape != world.shape:
-                    self._add(name, scene.add_point_cloud(name, world.astype(np.float32), colors, point_size=0.035,
+                    self._add(name, scene.add_point_cloud(name, world.astype(np.float32), colors, point_size=0.022,
                                                           point_shape="circle", precision="float32"))
                 else:
                     h.points = world.astype(np.float32)
@@ -799,14 +807,9 @@ class ViewerApp:
         maps = [scan] + ([np.asarray(hat, np.float64).reshape(rows, cols)] if hat is not None and
                          np.asarray(hat).size == rows * cols else [])
         height = [-m for m in maps]  # higher terrain reads lower in the scan
-        lo = min(float(h.min()) for h in height)
-        hi = max(float(h.max()) for h in height)
-        span = max(hi - lo, 0.2)
-        mid = (hi + lo) / 2
-        lo, hi = mid - span / 2, mid + span / 2
         tiles = []
         for h in height:
-            v = np.clip((h - lo) / (hi - lo), 0, 1)[::-1, ::-1]  # forward up, left on the left
+            v = _height_colour_index(h, height[0])[::-1, ::-1]  # forward up, left on the left
             img = self.scan_lut[(v * 255).astype(np.uint8)]
             img = np.repeat(np.repeat(img, cell, axis=0), cell, axis=1)
             r, c = rows // 2 * cell, cols // 2 * cell
