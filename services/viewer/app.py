@@ -331,13 +331,17 @@ class ViewerApp:
             self.g_vel_plot = self._uplot(["vx cmd", "vx true", "vx est", "vy cmd", "vy true"], "base velocity (m/s)",
                                           dashes={"vx cmd", "vy cmd"}, height=170)
             self.g_phase_plot = self._uplot(["phase"], "reference gait phase φ", height=110)
-        with gui.add_folder("Rewards"):
+        # a second panel, docked left: training status and the reward plots
+        self.g_side = gui.add_panel()
+        with self.g_side.add_tab("Training", viser.Icon.CHART_LINE):
+            self.g_status_md = gui.add_markdown("no learner status yet")
+            self.g_train_plot = self._uplot(["mean reward"], "mean reward per iteration", height=140,
+                                            x_label="iteration")
             self.g_reward_plot = self._uplot(["(none)"], "reward terms (mean over envs, per step)", height=230)
             self.g_return_plot = self._uplot(["selected env", "mean of watched"], "episode return (running)",
-                                             height=160)
-        with gui.add_folder("Training"):
-            self.g_status_md = gui.add_markdown("no learner status yet")
-            self.g_train_plot = self._uplot(["mean reward"], "mean reward per iteration", height=150, x_label="iteration")
+                                             height=140)
+        self.g_side.dock_left()
+        self.g_side.set_width(360)
 
     def _uplot(self, names: list[str], title: str, *, dashes: set[str] = frozenset(), height: int = 160,
                x_label: str = "s") -> Any:
@@ -598,7 +602,7 @@ class ViewerApp:
             h = self._nodes.get(name)
             if h is None:
                 h = self._add(name, scene.add_camera_frustum(
-                    name, fov=math.radians(sp.fovy_deg), aspect=aspect, scale=0.35, color=(255, 120, 20),
+                    name, fov=math.radians(sp.fovy_deg), aspect=aspect, scale=0.22, color=(255, 120, 20),
                     thickness=0.008, wxyz=poses.camera_wxyz[sel], position=pos))
             else:
                 h.position = pos

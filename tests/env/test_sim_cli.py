@@ -1,0 +1,42 @@
+"""The sim commands as a user runs them: `prior sim snapshot`, `prior sim export-mjcf`, `prior bench sim`."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import mujoco
+import numpy as np
+from PIL import Image
+
+from tests.sim_server.processes import REPO
+
+
+def prior(*args: str) -> str:
+    done = subprocess.run([sys.executable, "-m", "prior_cli", *args], cwd=REPO, capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return done.stdout
+
+
+def test_snapshot_writes_pictures_with_content(tmp_path):
+    prior("sim", "snapshot", "--out", str(tmp_path), "--terrain", "pyramid_stairs", "--level", "6")
+    for name in ("depth.png", "height_scan.png", "terrain.png"):
+        pixels = np.asarray(Image.open(tmp_path / name).convert("L"), dtype=float)
+        assert pixels.std() > 10, f"{name} looks blank"
+
+
+def test_export_mjcf_with_a_terrain_tile_loads_in_stock_mujoco(tmp_path):
+    out = tmp_path / "z1.xml"
+    prior("sim", "export-mjcf", "--out", str(out), "--terrain", "inverted_stairs", "--level", "3")
+    model = mujoco.MjModel.from_xml_path(str(out))
+    assert model.nu == 23
+    assert sum(model.geom(i).name.startswith("terrain_box_") for i in range(model.ngeom)) > 0
+
+
+def test_bench_sim_prints_one_json_object():
+    line = prior("bench", "sim", "--envs", "4", "--seconds", "0.3", "--threads", "1", "--json").strip().splitlines()[-1]
+    result = json.loads(line)
+    for key in ("ceiling", "env", "naive", "env_over_ceiling", "env_over_naive"):
+        assert result[key] > 0
