@@ -26,6 +26,7 @@ COMMAND_MODULES = (
     "services.viewer.cli",  # viewer
     "prior_cli.train",  # train (in-process)
     "prior_cli.policy",  # policy-server
+    "prior_cli.ship",  # ship
     "prior_cli.up",  # up
 )
 

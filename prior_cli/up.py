@@ -25,7 +25,8 @@ def register(sub) -> None:
     p.add_argument("--no-viewer", dest="viewer", action="store_false")
     p.add_argument("--viewer-port", type=int, default=8080)
     p.add_argument("--resume", action="store_true")
-    p.add_argument("--checkpoint", default=None, help="initial weights (a path or a shipped policy name)")
+    p.add_argument("--checkpoint", default=None,
+                   help="initial weights (a path or a shipped policy name; default: the shipped policy of --preset)")
     p.add_argument("--zenoh-config", default=None, help="a Zenoh json5 file (auth, TLS) passed to every process")
     add_preset_args(p)
     p.set_defaults(func=cmd_up)
@@ -49,8 +50,14 @@ def plan(args) -> list[tuple[str, list[str]]]:
         learner += ["--iterations", str(args.iterations)]
     if args.resume:
         learner.append("--resume")
-    if args.checkpoint:
-        learner += ["--checkpoint", args.checkpoint]
+    checkpoint = args.checkpoint
+    if checkpoint is None and not args.resume:  # start from the shipped policy of this preset, if there is one
+        from services.learner.shipped import shipped_policies
+
+        if args.preset in shipped_policies():
+            checkpoint = args.preset
+    if checkpoint:
+        learner += ["--checkpoint", checkpoint]
     procs = [("learner", _prior(*learner))]
     for i in range(args.workers):
         procs.append((f"sim-{i}", _prior("sim-server", "--connect", args.listen, "--envs", str(envs), "--threads",

@@ -75,15 +75,6 @@ def _height_colour_index(height: np.ndarray, reference: np.ndarray, min_span: fl
     return np.clip(0.5 + (np.asarray(height, np.float64) - mid) / span, 0.0, 1.0)
 
 
-def _cfg_get(config: dict, path: str, default: Any) -> Any:
-    node: Any = config
-    for part in path.split("."):
-        if not isinstance(node, dict) or part not in node:
-            return default
-        node = node[part]
-    return node
-
-
 @dataclass
 class SensorParams:
     near: float
@@ -215,13 +206,11 @@ class ViewerApp:
         self._cam_yaw = 0.0
         self._cam_clients: dict[int, tuple] = {}  # client id -> (server, env) the chase was set up for
         self._yaw_prev: tuple[float, float] | None = None
-        self._t0 = time.monotonic()
         self.hist_motion = History(12.0)
         self.hist_rewards = History(history_s)
         self.hist_return = History(history_s)
         self.hist_training = History(float("inf"))
         self._reward_names: list[str] = []
-        self._training_names: list[str] = []
         self.stats = {"frames_rendered": 0, "frames_received": 0, "decode_errors": 0, "terrain_builds": 0,
                       "info_generation": 0, "ticks": 0, "last_render_s": 0.0}
         self._build_gui()
@@ -359,11 +348,8 @@ class ViewerApp:
     # ---- scene node bookkeeping ---------------------------------------------------------------------
 
     def _add(self, name: str, handle: Any) -> Any:
-        with self._lock:
-            old = self._nodes.pop(name, None)
+        with self._lock:  # a node added again under the same name replaces the old one (viser does too)
             self._nodes[name] = handle
-        if old is not None and old is not handle:
-            pass  # viser replaced the node by name already
         return handle
 
     def _remove_prefix(self, prefix: str) -> None:
@@ -584,7 +570,8 @@ class ViewerApp:
                 else:
                     h = self._nodes[name]
                     h.batched_positions = pos
-                    h.batched_wxyzs = wxyz
+                    if b.kind != "sphere":  # a sphere looks the same in any orientation: skip the bytes
+                        h.batched_wxyzs = wxyz
                     if recolor:
                         h.batched_colors = colors
             self._robot_count, self._robot_selected = n, sel
@@ -886,10 +873,16 @@ class ViewerApp:
         if not levels and isinstance(s.get("env_log"), dict):
             levels = {k.split("/", 2)[2]: v for k, v in s["env_log"].items() if k.startswith("terrain/level/")}
         servers = s.get("servers")
-        if isinstance(servers, dict):
-            servers = list(servers)
-        servers_txt = ", ".join(str(x if not isinstance(x, dict) else x.get("server_id", x)) for x in servers) \
-            if isinstance(servers, list) else "–"
+        if isinstance(servers, dict):  # {id: num_envs} or {id: {...}}
+            servers = [{"server_id": k, **(v if isinstance(v, dict) else {"num_envs": v})} for k, v in servers.items()]
+
+        def server_txt(x) -> str:
+            if not isinstance(x, dict):
+                return str(x)
+            n = x.get("num_envs", x.get("envs"))
+            return f"{x.get('server_id', x.get('id', '?'))}" + (f" ({n} envs)" if isinstance(n, int) else "")
+
+        servers_txt = ", ".join(server_txt(x) for x in servers) if isinstance(servers, list) else "–"
         lines = ["| | |", "|---|---|",
                  f"| iteration | {num('iteration', '{:d}') if isinstance(s.get('iteration'), int) else num('iteration', '{:.0f}')} |",
                  f"| steps/s | {num('steps_per_s', '{:,.0f}')} |",

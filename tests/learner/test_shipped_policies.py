@@ -1,0 +1,39 @@
+"""The policies shipped inside the package: they load safely by name, their config is the preset
+they claim, and they run an evaluation episode."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from prior_common.config import load_preset
+from services.learner.checkpoint import load_checkpoint
+from services.learner.evaluation.benchmark import EvalSettings, evaluate_checkpoint
+from services.learner.shipped import POLICY_DIR, load_policy, resolve_checkpoint, shipped_policies
+
+SHIPPED = shipped_policies()
+
+
+def test_flat_blind_is_shipped_with_its_training_record():
+    assert "flat-blind" in SHIPPED
+    assert (POLICY_DIR / "flat-blind.json").is_file() and (POLICY_DIR / "flat-blind.png").is_file()
+    record = json.loads((POLICY_DIR / "flat-blind.json").read_text())
+    assert record["command"].startswith("prior train") and len(record["commit"]) >= 7
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_config_matches_its_preset(name):
+    ckpt = load_checkpoint(resolve_checkpoint(name))  # weights_only=True inside
+    config = json.loads(ckpt["config"])
+    assert config == json.loads(load_preset(name).model_dump_json())
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_policy_runs_an_eval_episode(name):
+    policy = load_policy(name)
+    assert policy.iteration > 0
+    result = evaluate_checkpoint(name, EvalSettings(terrains=("plane",), episodes=1, seconds=1.0, top_level=False,
+                                                    curriculum_episodes=0, num_threads=1))
+    assert 0.0 <= result["plane"]["success_rate"] <= 1.0
+    assert result["mean_vel_error"] >= 0.0
