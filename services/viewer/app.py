@@ -22,6 +22,7 @@ Scene (z up, grid frame: tile (row, col) centred at x = row·tile_size, y = col�
 from __future__ import annotations
 
 import math
+import os
 import threading
 import time
 from collections import deque
@@ -149,14 +150,17 @@ class ViewerApp:
     """Live browser viewer of PRIOR training (see the module docstring)."""
 
     def __init__(self, session: zenoh.Session, port: int = 8080, host: str = "0.0.0.0", *, max_fps: float = 30.0,
-                 panel_hz: float = 5.0, plot_hz: float = 2.0, history_s: float = 60.0,
-                 idle_unsubscribe: bool = True, shadows: bool = False, close_session: bool = False,
+                 panel_hz: float = 4.0, plot_hz: float = 2.0, camera_hz: float = 15.0, history_s: float = 60.0,
+                 idle_unsubscribe: bool = True, shadows: bool = False, nice: int = 10, close_session: bool = False,
                  verbose: bool = False):
         self.session = session
         self.port, self.host = port, host
         self.max_fps = min(float(max_fps), 30.0)
         self.panel_period = 1.0 / panel_hz
         self.plot_period = 1.0 / plot_hz
+        self.camera_period = 1.0 / camera_hz
+        self.nice = nice
+        self._last_camera = 0.0
         self.idle_unsubscribe = idle_unsubscribe
         self.close_session = close_session
         self._stop = threading.Event()
@@ -200,6 +204,7 @@ class ViewerApp:
         self._estimate: dict | None = None
         self._last_panel = 0.0
         self._last_overlay = 0.0
+        self._last_frustum_image = 0.0
         self._last_plot = 0.0
         self._last_status_panel = 0.0
         self._cam_target: np.ndarray | None = None
@@ -365,6 +370,12 @@ class ViewerApp:
     # ---- the viewer thread --------------------------------------------------------------------------
 
     def _run(self) -> None:
+        if self.nice:  # Linux: a thread has its own nice value; training threads win the CPU over this one
+            try:
+                tid = threading.get_native_id()
+                os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + self.nice))
+            except (AttributeError, OSError):
+                pass
         period = 1.0 / self.max_fps
         while not self._stop.is_set():
             t0 = time.monotonic()
@@ -412,14 +423,15 @@ class ViewerApp:
         self.hub.note_step(server_id, frame.step)
         self._frame = frame
         t = time.monotonic()
-        self._render_robots(frame)
-        self._record(frame, t)
-        if t - self._last_panel >= self.panel_period:
-            self._last_panel = t
-            self._update_panels(frame)
-        if t - self._last_plot >= self.plot_period:
-            self._last_plot = t
-            self._update_plots(t)
+        with self.server.atomic():  # one wake-up of viser's sender per tick, not one per update
+            self._render_robots(frame)
+            self._record(frame, t)
+            if t - self._last_panel >= self.panel_period:
+                self._last_panel = t
+                self._update_panels(frame)
+            if t - self._last_plot >= self.plot_period:
+                self._last_plot = t
+                self._update_plots(t)
         self._update_camera(clients)
         self.stats["frames_rendered"] += 1
         self.stats["last_render_s"] = time.monotonic() - t
@@ -546,37 +558,35 @@ class ViewerApp:
         tiles = frame.tile if frame.tile is not None else np.zeros((n, 2), np.int32)
         offset = np.zeros((n, 3))
         offset[:, :2] = G.tile_origin(self._terrain, tiles)
-        gpos = poses.geom_pos + offset[:, None, :]
         env = self._current_env()
         sel = [int(i) for i in frame.env_ids].index(env) if env is not None else -1
         scene = self.server.scene
         rebuild = n != self._robot_count
         recolor = rebuild or sel != self._robot_selected
-        with self.server.atomic():
-            for b in self.robot_batches:
-                name = f"/robots/{b.node}"
-                pos, wxyz = b.place(poses, offset)
+        for b in self.robot_batches:
+            name = f"/robots/{b.node}"
+            pos, wxyz = b.place(poses, offset)
+            if recolor:
+                base = (b.color.astype(float) * 0.45 + np.array(ROBOT_TINT) * 0.55)
+                colors = np.tile(base, (n, 1))
+                if sel >= 0:
+                    m = b.color.shape[0]
+                    colors[sel * m:(sel + 1) * m] = np.array(SELECTED_COLOR) * 0.8 + b.color * 0.2
+                colors = colors.astype(np.uint8)
+            if rebuild:
+                self._add(name, scene.add_batched_meshes_simple(
+                    name, b.vertices, b.faces, wxyz, pos, batched_scales=np.tile(b.scale, (n, 1)),
+                    batched_colors=colors, lod="off", cast_shadow=False, receive_shadow=False))
+            else:
+                h = self._nodes[name]
+                h.batched_positions = pos
+                if b.kind != "sphere":  # a sphere looks the same in any orientation: skip the bytes
+                    h.batched_wxyzs = wxyz
                 if recolor:
-                    base = (b.color.astype(float) * 0.45 + np.array(ROBOT_TINT) * 0.55)
-                    colors = np.tile(base, (n, 1))
-                    if sel >= 0:
-                        m = b.color.shape[0]
-                        colors[sel * m:(sel + 1) * m] = np.array(SELECTED_COLOR) * 0.8 + b.color * 0.2
-                    colors = colors.astype(np.uint8)
-                if rebuild:
-                    self._add(name, scene.add_batched_meshes_simple(
-                        name, b.vertices, b.faces, wxyz, pos, batched_scales=np.tile(b.scale, (n, 1)),
-                        batched_colors=colors, lod="off", cast_shadow=False, receive_shadow=False))
-                else:
-                    h = self._nodes[name]
-                    h.batched_positions = pos
-                    if b.kind != "sphere":  # a sphere looks the same in any orientation: skip the bytes
-                        h.batched_wxyzs = wxyz
-                    if recolor:
-                        h.batched_colors = colors
-            self._robot_count, self._robot_selected = n, sel
-            if sel >= 0:
-                self._render_selected(frame, sel, offset[sel], poses)
+                    h.batched_colors = colors
+        self._robot_count, self._robot_selected = n, sel
+        if sel >= 0:
+            self._render_selected(frame, sel, offset[sel], poses)
 
     def _render_selected(self, frame: EpisodeFrame, sel: int, offset: np.ndarray, poses: G.RobotPoses) -> None:
         scene = self.server.scene
@@ -653,6 +663,11 @@ class ViewerApp:
         target = self._cam_target
         if target is None or mode == "Free":
             return
+        now = time.monotonic()
+        if now - self._last_camera < self.camera_period and all(
+                self._cam_clients.get(cid) == (self._server_id, self._current_env(), mode) for cid in clients):
+            return
+        self._last_camera = now
         key = (self._server_id, self._current_env(), mode)
         for cid, client in list(clients.items()):
             try:
@@ -677,9 +692,10 @@ class ViewerApp:
                 if mode == "Follow":
                     look = np.asarray(cam.look_at, float)
                     goal = target + np.array([0.0, 0.0, -0.1])
-                    if np.linalg.norm(goal - look) > 1e-3:
+                    if np.linalg.norm(goal - look) > 5e-3:
                         offset = np.asarray(cam.position, float) - look
-                        cam.position = goal + offset  # moves look_at along (viser keeps the orientation)
+                        with client.atomic():
+                            cam.position = goal + offset  # moves look_at along (viser keeps the orientation)
             except Exception:  # noqa: BLE001 - a client that just left
                 self._cam_clients.pop(cid, None)
         for cid in list(self._cam_clients):
@@ -747,13 +763,14 @@ class ViewerApp:
             metres = depth_from_mm(frame.depth)
             v = np.clip((metres - sp.near) / max(sp.far - sp.near, 1e-6), 0, 1)
             img = self.depth_lut[(v * 255).astype(np.uint8)]
-            scale = max(1, int(round(256 / img.shape[1])))
+            scale = max(1, int(round(192 / img.shape[1])))
             img = np.repeat(np.repeat(img, scale, axis=0), scale, axis=1)
             self.g_depth.image = img
             self.g_depth.label = (f"depth, env {streamed}: {frame.depth.shape[0]}×{frame.depth.shape[1]}, "
                                   f"{sp.near:.1f} m (red) → {sp.far:.1f} m (blue)")
             frustum = self._nodes.get("/selected/depth_frustum")
-            if frustum is not None:
+            if frustum is not None and time.monotonic() - self._last_frustum_image > 1.0:
+                self._last_frustum_image = time.monotonic()
                 frustum.image = img[::scale, ::scale]
         scan = frame.height_scan
         hat = self._estimate_row(streamed, "height_scan_hat")

@@ -126,7 +126,7 @@ class RemoteBrowserStub:
 
 
 def run_bench(envs: int = 64, seconds: float = 15.0, repeats: int = 2, preset: str = "cpu-small", threads: int = 1,
-              chromium: bool = False, verbose: bool = True) -> dict[str, Any]:
+              chromium: bool = False, max_fps: float = 30.0, verbose: bool = True) -> dict[str, Any]:
     from prior_common.protocol.session import open_session
     from services.viewer.cli import spawn_viewer
 
@@ -158,22 +158,27 @@ def run_bench(envs: int = 64, seconds: float = 15.0, repeats: int = 2, preset: s
         for r in range(repeats):
             results["none"].append(driver.run(seconds))
             log(f"[bench] {r}: no viewer        {results['none'][-1]:10.0f} env steps/s")
-            viewer = spawn_viewer(endpoint, port, host="127.0.0.1", stdout=subprocess.DEVNULL,
-                                  stderr=subprocess.DEVNULL)
+            viewer = spawn_viewer(endpoint, port, host="127.0.0.1", extra=["--max-fps", str(max_fps)],
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
             time.sleep(8.0)  # imports, model, first info
             cpu0 = _cpu_seconds(viewer.pid)
             results["idle"].append(driver.run(seconds))
             extra.setdefault("viewer_cpu_idle", []).append((_cpu_seconds(viewer.pid) - cpu0) / seconds)
             log(f"[bench] {r}: idle viewer      {results['idle'][-1]:10.0f} env steps/s")
-            stub = RemoteBrowserStub(port).start()
+            # the browser stand-in in its own process (in this one it would take the driver's GIL)
+            stub = subprocess.Popen([sys.executable, "-m", "services.viewer.bench", "--stub-client", str(port),
+                                     "--seconds", str(seconds + 3.0)], cwd=REPO_ROOT, env=env,
+                                    stdout=subprocess.PIPE, text=True)
             time.sleep(3.0)
             cpu0 = _cpu_seconds(viewer.pid)
-            m0, b0 = stub.messages, stub.bytes
             results["watched"].append(driver.run(seconds))
             extra.setdefault("viewer_cpu_watched", []).append((_cpu_seconds(viewer.pid) - cpu0) / seconds)
-            extra.setdefault("ws_messages_per_s", []).append((stub.messages - m0) / seconds)
-            extra.setdefault("ws_kbytes_per_s", []).append((stub.bytes - b0) / seconds / 1024)
-            stub.stop()
+            out, _ = stub.communicate(timeout=30)
+            try:
+                got = json.loads(out.strip().splitlines()[-1])
+                extra.setdefault("ws_kbytes_per_s", []).append(got["bytes"] / (seconds + 3.0) / 1024)
+            except (ValueError, IndexError, KeyError):
+                extra.setdefault("ws_kbytes_per_s", []).append(float("nan"))
             log(f"[bench] {r}: watched viewer   {results['watched'][-1]:10.0f} env steps/s "
                 f"(viewer CPU {extra['viewer_cpu_watched'][-1] * 100:.0f} %, "
                 f"{extra['ws_kbytes_per_s'][-1]:.0f} kB/s to the browser)")
@@ -205,7 +210,8 @@ def run_bench(envs: int = 64, seconds: float = 15.0, repeats: int = 2, preset: s
     summary = {k: float(np.mean(v)) for k, v in results.items() if v}
     summary["watched_over_none"] = summary["watched"] / summary["none"]
     summary["idle_over_none"] = summary["idle"] / summary["none"]
-    return {"envs": envs, "seconds_per_phase": seconds, "repeats": repeats, "preset": preset, "steps_per_s": results,
+    return {"envs": envs, "seconds_per_phase": seconds, "repeats": repeats, "preset": preset, "max_fps": max_fps,
+            "steps_per_s": results,
             "mean": summary, **{k: float(np.mean(v)) for k, v in extra.items()}}
 
 
@@ -218,9 +224,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeats", type=int, default=2)
     p.add_argument("--preset", default="cpu-small")
     p.add_argument("--chromium", action="store_true", help="also measure with a local headless Chromium")
+    p.add_argument("--max-fps", type=float, default=30.0, help="the viewer's scene rate")
     p.add_argument("--json", default=None, help="write the result here")
+    p.add_argument("--stub-client", type=int, default=None, metavar="PORT", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
-    result = run_bench(args.envs, args.seconds, args.repeats, args.preset, args.threads, args.chromium)
+    if args.stub_client is not None:  # the remote-browser stand-in process of a bench run
+        os.nice(19)  # it stands for a browser on another machine: keep it off the training's CPU
+        stub = RemoteBrowserStub(args.stub_client).start()
+        time.sleep(args.seconds)
+        stub.stop()
+        print(json.dumps({"messages": stub.messages, "bytes": stub.bytes}), flush=True)
+        return 0
+    result = run_bench(args.envs, args.seconds, args.repeats, args.preset, args.threads, args.chromium, args.max_fps)
     m = result["mean"]
     print(f"[bench] none {m['none']:.0f}, idle {m['idle']:.0f} ({(m['idle_over_none'] - 1) * 100:+.1f} %), "
           f"watched {m['watched']:.0f} ({(m['watched_over_none'] - 1) * 100:+.1f} %) env steps/s", flush=True)

@@ -39,6 +39,8 @@ def add_viewer_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--always-subscribe", action="store_true",
                    help="keep the episode subscription while no browser is connected (default: drop it)")
     p.add_argument("--shadows", action="store_true", help="let the default lights cast shadows (costs the browser)")
+    p.add_argument("--nice", type=int, default=10,
+                   help="lower the viewer's CPU priority by this much, so training wins the CPU (default 10; 0: off)")
 
 
 def register(subparsers) -> None:
@@ -50,8 +52,14 @@ def register(subparsers) -> None:
 
 
 def cmd_viewer(args: argparse.Namespace) -> int:
+    if args.nice > 0 and hasattr(os, "nice"):  # the whole viewer process, Zenoh and viser threads included
+        try:
+            os.nice(args.nice)
+        except OSError:
+            pass
     return run_viewer(connect=args.connect, port=args.port, host=args.host, zenoh_config=args.zenoh_config,
-                      max_fps=args.max_fps, idle_unsubscribe=not args.always_subscribe, shadows=args.shadows)
+                      max_fps=args.max_fps, idle_unsubscribe=not args.always_subscribe, shadows=args.shadows,
+                      nice=0 if args.nice > 0 else args.nice)
 
 
 def start_viewer(session: zenoh.Session | None = None, *, connect: str | Sequence[str] | None = None,
