@@ -17,6 +17,7 @@ Scene (z up, grid frame: tile (row, col) centred at x = row·tile_size, y = col�
   /robots/{spheres,boxes,cylinders}  the Z1's geoms as scaled unit primitives (capsule = cylinder +
                              2 spheres), three batched meshes for all watched envs
   /selected/...              depth-camera frustum, height-scan points, velocity arrows
+  /overview/env_<k>          a label over each robot while the camera is in Overview
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import math
 import os
 import threading
 import time
+import warnings
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
@@ -43,6 +45,9 @@ from prior_common.robot import z1
 
 from . import geometry as G
 from .streams import ServerInfo, StreamHub
+
+# A camera update racing a browser's disconnect lands on a closed connection; viser warns, nothing breaks.
+warnings.filterwarnings("ignore", message=r"Queued a SetCamera\w+ on a closed connection", category=UserWarning)
 
 NO_SERVER = "(no sim server)"
 CAMERA_MODES = ("Follow", "Free", "Overview")
@@ -205,12 +210,14 @@ class ViewerApp:
         self._last_panel = 0.0
         self._last_overlay = 0.0
         self._last_frustum_image = 0.0
+        self._last_labels = 0.0
         self._last_plot = 0.0
         self._last_status_panel = 0.0
         self._cam_target: np.ndarray | None = None
         self._cam_yaw = 0.0
         self._cam_clients: dict[int, tuple] = {}  # client id -> (server, env) the chase was set up for
-        self._yaw_prev: tuple[float, float] | None = None
+        self._yaw_prev: tuple | None = None
+        self._yaw_rate_ema: float | None = None
         self.hist_motion = History(12.0)
         self.hist_rewards = History(history_s)
         self.hist_return = History(history_s)
@@ -282,7 +289,8 @@ class ViewerApp:
             return {
                 **self.stats, "server_id": self._server_id, "env_ids": list(self._env_ids),
                 "robots": self._robot_count, "paused": self.paused, "clients": len(self.server.get_clients()),
-                "watching": self.hub.watching, "terrain_tiles": sum(n.startswith("/terrain/tiles/") for n in self._nodes),
+                "watching": self.hub.watching,
+                "terrain_tiles": sum(n.startswith("/terrain/tiles/") for n in self._nodes),
                 "selected_env": self._current_env(), "status": dict(self._status),
                 "servers": self.hub.servers()[1], "errors": dict(self.hub.errors),
             }
@@ -327,7 +335,8 @@ class ViewerApp:
             self.g_phase_plot = self._uplot(["phase"], "reference gait phase φ", height=110)
         # a second panel, docked left: training status and the reward plots
         self.g_side = gui.add_panel()
-        with self.g_side.add_tab("Training", viser.Icon.CHART_LINE):
+        self.g_side_tab = self.g_side.add_tab("Training", viser.Icon.CHART_LINE)
+        with self.g_side_tab:
             self.g_status_md = gui.add_markdown("no learner status yet")
             self.g_train_plot = self._uplot(["mean reward"], "mean reward per iteration", height=140,
                                             x_label="iteration")
@@ -338,15 +347,16 @@ class ViewerApp:
         self.g_side.set_width(360)
 
     def _uplot(self, names: list[str], title: str, *, dashes: set[str] = frozenset(), height: int = 160,
-               x_label: str = "s") -> Any:
+               x_label: str = "s", order: float | None = None, data: tuple[np.ndarray, ...] | None = None) -> Any:
         series = [viser.uplot.Series(label=x_label)]
         for i, n in enumerate(names):
             s = viser.uplot.Series(label=n, stroke=PALETTE[i % len(PALETTE)], width=1.5)
             if n in dashes:
                 s["dash"] = [6, 4]
             series.append(s)
-        data = tuple(np.zeros(1) for _ in range(len(names) + 1))
-        return self.server.gui.add_uplot(data, tuple(series), title=title, height=height,
+        if data is None:
+            data = tuple(np.zeros(1) for _ in range(len(names) + 1))
+        return self.server.gui.add_uplot(data, tuple(series), title=title, height=height, order=order,
                                          scales={"x": viser.uplot.Scale(time=False, auto=True)},
                                          legend=viser.uplot.Legend(show=True))
 
@@ -587,6 +597,29 @@ class ViewerApp:
         self._robot_count, self._robot_selected = n, sel
         if sel >= 0:
             self._render_selected(frame, sel, offset[sel], poses)
+        self._render_overview_labels(frame, offset)
+
+    def _render_overview_labels(self, frame: EpisodeFrame, offset: np.ndarray) -> None:
+        """In the overview the robots are specks: a label over each (at the panel rate)."""
+        if self.g_camera.value != "Overview":
+            if any(n.startswith("/overview/") for n in self._nodes):
+                self._remove_prefix("/overview/")
+            return
+        if time.monotonic() - self._last_labels < self.panel_period:
+            return
+        self._last_labels = time.monotonic()
+        ids = [int(i) for i in frame.env_ids]
+        current = {f"/overview/env_{i}" for i in ids}
+        for name in [n for n in self._nodes if n.startswith("/overview/") and n not in current]:
+            self._remove_prefix(name)
+        for k, env in enumerate(ids):
+            pos = np.asarray(frame.qpos[k, :3], np.float64) + offset[k] + np.array([0.0, 0.0, 1.2])
+            name = f"/overview/env_{env}"
+            h = self._nodes.get(name)
+            if h is None:
+                self._add(name, self.server.scene.add_label(name, f"env {env}", position=pos, anchor="bottom-center"))
+            else:
+                h.position = pos
 
     def _render_selected(self, frame: EpisodeFrame, sel: int, offset: np.ndarray, poses: G.RobotPoses) -> None:
         scene = self.server.scene
@@ -681,7 +714,8 @@ class ViewerApp:
                             rows, cols = int(desc.get("rows", 1)), int(desc.get("cols", 1))
                             centre = np.array([(rows - 1) * ts / 2, (cols - 1) * ts / 2, 0.0])
                             span = max(rows, cols) * ts
-                            cam.position = centre + np.array([-0.55 * span, -0.35 * span, 0.45 * span])
+                            # from beyond level 0 (rows run along +x), high enough to see every column
+                            cam.position = centre + np.array([-0.4 * span, 0.0, 0.75 * span])
                             cam.look_at = centre
                         else:
                             back = np.array([-math.cos(self._cam_yaw), -math.sin(self._cam_yaw), 0.0])
@@ -795,21 +829,35 @@ class ViewerApp:
             f"| estimated | {cell(est, 0)} | {cell(est, 1)} | – |\n"
             f"| true | {cell(true, 0)} | {cell(true, 1)} | "
             f"{'–' if yaw_rate is None else f'{yaw_rate:+.2f}'} |\n")
+        phi_txt = "–"
         if frame.phase is not None:
             phi = float(frame.phase[sel])
             self.g_phase.value = float(np.clip(phi * 100, 0, 100))
+            phi_txt = f"{phi:.2f}"
         self.g_sensor_md.content = (f"server **{self._server_id}** · step {frame.step} · sim {frame.sim_time:.1f} s · "
-                                    f"{len(ids)} robots · φ = {float(frame.phase[sel]) if frame.phase is not None else 0:.2f}")
+                                    f"{len(ids)} robots · φ = {phi_txt}")
 
     def _yaw_rate(self, frame: EpisodeFrame, sel: int) -> float | None:
-        yaw = float(G.yaw_of_wxyz(np.asarray(frame.qpos[sel, 3:7], float)))
-        prev, self._yaw_prev = self._yaw_prev, (frame.sim_time, yaw)
-        if prev is None or frame.sim_time <= prev[0]:
+        """True yaw rate from successive base orientations (ωz is not streamed); None across a reset,
+        an env switch or a gap, where a difference means nothing."""
+        q = np.asarray(frame.qpos[sel], float)
+        env = int(frame.env_ids[sel])
+        yaw = float(G.yaw_of_wxyz(q[3:7]))
+        prev, self._yaw_prev = self._yaw_prev, (frame.sim_time, yaw, env, q[:2].copy(), self._yaw_rate_ema)
+        if prev is None or prev[2] != env:
+            self._yaw_rate_ema = None
             return None
-        d = (yaw - prev[1] + math.pi) % (2 * math.pi) - math.pi
-        return d / (frame.sim_time - prev[0])
+        dt = frame.sim_time - prev[0]
+        if not (0 < dt < 0.5) or np.linalg.norm(q[:2] - prev[3]) > 2.0 * dt + 0.05:  # a respawn
+            self._yaw_rate_ema = None
+            return None
+        rate = ((yaw - prev[1] + math.pi) % (2 * math.pi) - math.pi) / dt
+        ema = prev[4]
+        self._yaw_rate_ema = rate if ema is None else 0.5 * ema + 0.5 * rate
+        return self._yaw_rate_ema
 
-    def _scan_image(self, scan: np.ndarray, hat: np.ndarray | None, shape: tuple[int, int], cell: int = 10) -> np.ndarray:
+    def _scan_image(self, scan: np.ndarray, hat: np.ndarray | None, shape: tuple[int, int],
+                    cell: int = 10) -> np.ndarray:
         rows, cols = shape
         scan = scan.reshape(rows, cols)
         maps = [scan] + ([np.asarray(hat, np.float64).reshape(rows, cols)] if hat is not None and
@@ -837,13 +885,16 @@ class ViewerApp:
             self.g_phase_plot.data = h.arrays(["phase"], now)
         names = sorted(self.hist_rewards.values)
         if names and self.hist_rewards.t:
-            if names != self._reward_names:
+            data = self.hist_rewards.arrays(names, now)
+            if names != self._reward_names:  # a new set of terms: a new plot in the old one's place
                 self._reward_names = names
-                series = [viser.uplot.Series(label="s")] + [
-                    viser.uplot.Series(label=n, stroke=PALETTE[i % len(PALETTE)], width=1.2)
-                    for i, n in enumerate(names)]
-                self.g_reward_plot.series = tuple(series)
-            self.g_reward_plot.data = self.hist_rewards.arrays(names, now)
+                old = self.g_reward_plot
+                with self.g_side_tab:
+                    self.g_reward_plot = self._uplot(names, "reward terms (mean over envs, per step)", height=230,
+                                                     order=old.order, data=data)
+                old.remove()
+            else:
+                self.g_reward_plot.data = data
         if self.hist_return.t:
             self.g_return_plot.data = self.hist_return.arrays(["selected env", "mean of watched"], now)
 
@@ -901,7 +952,7 @@ class ViewerApp:
 
         servers_txt = ", ".join(server_txt(x) for x in servers) if isinstance(servers, list) else "–"
         lines = ["| | |", "|---|---|",
-                 f"| iteration | {num('iteration', '{:d}') if isinstance(s.get('iteration'), int) else num('iteration', '{:.0f}')} |",
+                 f"| iteration | {num('iteration', '{:.0f}')} |",
                  f"| steps/s | {num('steps_per_s', '{:,.0f}')} |",
                  f"| mean reward | {num('mean_reward', '{:.3f}')} |",
                  f"| mean episode length | {num('mean_episode_length', '{:.1f}')} |",

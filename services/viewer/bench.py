@@ -76,7 +76,8 @@ class _Driver:
         actions = np.zeros((self.num_envs, 12), np.float32)
         t0, n = time.perf_counter(), 0
         while time.perf_counter() - t0 < seconds:
-            reply = self._get(self._keys.sim_step(self.server_id), self._pack(StepRequest(self.counter, actions).to_wire()))
+            request = self._pack(StepRequest(self.counter, actions).to_wire())
+            reply = self._get(self._keys.sim_step(self.server_id), request)
             if reply.get("type") == "error":
                 raise RuntimeError(str(reply))
             self.counter += 1

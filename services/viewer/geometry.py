@@ -1,9 +1,10 @@
 """Meshes and poses for the viewer, in numpy only (no viser, no zenoh).
 
-- Terrain: the TerrainGrid description (boxes per tile, tile frame) → one merged box mesh per
-  tile, placed at the tile's grid origin; a checker floor under the grid.
+- Terrain: the TerrainGrid description (boxes per tile, tile frame) → one mesh per tile (the
+  visible surface of its boxes), placed at the tile's grid origin; a checker floor under the grid.
 - Robot: the Z1's own geoms (spheres, capsules, boxes of the MjSpec model, group
-  ROBOT_GEOM_GROUP) as meshes in their geom frames; `RobotPoser` runs mj_kinematics on a local
+  ROBOT_GEOM_GROUP), grouped into three batches of scaled unit primitives (spheres, boxes,
+  cylinders; a capsule is a cylinder and two spheres); `RobotPoser` runs mj_kinematics on a local
   MjData per watched env from the streamed qpos and returns every geom's world pose and the
   depth camera's pose.
 """
@@ -39,16 +40,6 @@ def box_mesh(half: np.ndarray, center: np.ndarray | None = None) -> tuple[np.nda
     if center is not None:
         v = v + np.asarray(center, np.float32)
     return v.astype(np.float32), _BOX_FACES.copy()
-
-
-def boxes_mesh(pos: np.ndarray, half: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """K boxes (centres (K, 3), half extents (K, 3)) merged into one mesh (8K vertices, 12K faces)."""
-    pos = np.asarray(pos, np.float32).reshape(-1, 3)
-    half = np.asarray(half, np.float32).reshape(-1, 3)
-    k = pos.shape[0]
-    verts = (pos[:, None, :] + _BOX_CORNERS[None] * half[:, None, :]).reshape(-1, 3)
-    faces = (_BOX_FACES[None] + (8 * np.arange(k, dtype=np.uint32))[:, None, None]).reshape(-1, 3)
-    return verts.astype(np.float32), faces.astype(np.uint32)
 
 
 def uv_sphere(radius: float, n_lat: int = 10, n_lon: int = 16, z_offset_top: float = 0.0,
@@ -331,6 +322,23 @@ def _quads(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return v, f.reshape(-1, 3)
 
 
+def _merge_runs(keys: list[np.ndarray], position: np.ndarray) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
+    """Items with equal keys at consecutive integer positions merge into runs: returns the keys of
+    each run, its first and its last position."""
+    keys = [np.asarray(k) for k in keys]
+    position = np.asarray(position, np.int64)
+    order = np.lexsort([position, *keys[::-1]])
+    ks = [k[order] for k in keys]
+    p = position[order]
+    new = np.ones(p.size, dtype=bool)
+    if p.size > 1:
+        same = np.logical_and.reduce([k[1:] == k[:-1] for k in ks])
+        new[1:] = ~(same & (p[1:] == p[:-1] + 1))
+    first = np.flatnonzero(new)
+    last = np.r_[first[1:] - 1, p.size - 1]
+    return [k[first] for k in ks], p[first], p[last]
+
+
 def heightfield_mesh(box_pos: np.ndarray, box_size: np.ndarray, half: float,
                      min_height: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
     """The visible surface of a tile's boxes (axis-aligned, standing on the floor z = 0) as one mesh:
@@ -355,7 +363,8 @@ def heightfield_mesh(box_pos: np.ndarray, box_size: np.ndarray, half: float,
     h = heights_from_boxes(pos, size, np.stack([gx.ravel(), gy.ravel()], -1)).reshape(gx.shape)
     h = np.where(h > min_height, h, 0.0)
     quads = []
-    # tops, facing +z: per x-column, runs of cells of equal height along y become one quad
+    # tops, facing +z: per x-column, runs of cells of equal height along y; then equal runs of
+    # neighbouring columns merge into one rectangle (greedy meshing)
     ny = h.shape[1]
     start = np.ones_like(h, dtype=bool)
     start[:, 1:] = h[:, 1:] != h[:, :-1]
@@ -366,17 +375,20 @@ def heightfield_mesh(box_pos: np.ndarray, box_size: np.ndarray, half: float,
         jj = np.broadcast_to(np.arange(ny), h.shape)
         np.maximum.at(last, run_id.ravel(), jj.ravel())
         j1 = last[run_id[i, j0]]
-        x0, x1, y0, y1, z = xs[i], xs[i + 1], ys[j0], ys[j1 + 1], h[i, j0]
+        (j0, j1, z), i0, i1 = _merge_runs([j0, j1, h[i, j0]], i)
+        x0, x1, y0, y1 = xs[i0], xs[i1 + 1], ys[j0], ys[j1 + 1]
         quads.append(np.stack([np.stack([x0, y0, z], -1), np.stack([x1, y0, z], -1),
                                np.stack([x1, y1, z], -1), np.stack([x0, y1, z], -1)], 1))
-    # faces at x = const between cells (i, j) and (i + 1, j), with the floor outside the tile
+    # faces at x = const between cells (i, j) and (i + 1, j), with the floor outside the tile; a run of
+    # cells along the line with the same two heights is one face
     hp = np.pad(h, ((1, 1), (0, 0)))
     a, b = hp[:-1], hp[1:]  # (nx + 1, ny): height on the −x side and on the +x side of x-line k
     k, j = np.nonzero(a != b)
     if k.size:
-        x, y0, y1 = xs[k], ys[j], ys[j + 1]
-        lo, hi = np.minimum(a[k, j], b[k, j]), np.maximum(a[k, j], b[k, j])
-        plus = a[k, j] > b[k, j]  # the high side is −x: the face looks toward +x
+        (k, ha, hb), j0, j1 = _merge_runs([k, a[k, j], b[k, j]], j)
+        x, y0, y1 = xs[k.astype(np.int64)], ys[j0], ys[j1 + 1]
+        lo, hi = np.minimum(ha, hb), np.maximum(ha, hb)
+        plus = ha > hb  # the high side is −x: the face looks toward +x
         c = np.stack([np.stack([x, y0, lo], -1), np.stack([x, y1, lo], -1),
                       np.stack([x, y1, hi], -1), np.stack([x, y0, hi], -1)], 1)  # this order faces +x
         c[~plus] = c[~plus][:, ::-1]
@@ -385,9 +397,10 @@ def heightfield_mesh(box_pos: np.ndarray, box_size: np.ndarray, half: float,
     a, b = hp[:, :-1], hp[:, 1:]  # (nx, ny + 1): height on the −y side and on the +y side of y-line k
     i, k = np.nonzero(a != b)
     if i.size:
-        y, x0, x1 = ys[k], xs[i], xs[i + 1]
-        lo, hi = np.minimum(a[i, k], b[i, k]), np.maximum(a[i, k], b[i, k])
-        plus = a[i, k] > b[i, k]  # the high side is −y: the face looks toward +y
+        (k, ha, hb), i0, i1 = _merge_runs([k, a[i, k], b[i, k]], i)
+        y, x0, x1 = ys[k.astype(np.int64)], xs[i0], xs[i1 + 1]
+        lo, hi = np.minimum(ha, hb), np.maximum(ha, hb)
+        plus = ha > hb  # the high side is −y: the face looks toward +y
         c = np.stack([np.stack([x0, y, lo], -1), np.stack([x1, y, lo], -1),
                       np.stack([x1, y, hi], -1), np.stack([x0, y, hi], -1)], 1)  # this order faces −y
         c[plus] = c[plus][:, ::-1]

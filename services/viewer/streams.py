@@ -176,7 +176,8 @@ class StreamHub:
         gone and that sent no frame for `forget_after_s` is forgotten."""
         now = time.monotonic()
         with self._lock:
-            for sid in [s for s, f in self._frames.items() if s not in self._alive and now - f.received > forget_after_s]:
+            stale = [s for s, f in self._frames.items() if s not in self._alive and now - f.received > forget_after_s]
+            for sid in stale:
                 self._frames.pop(sid, None)
                 self._estimates.pop(sid, None)
                 self._infos.pop(sid, None)

@@ -3,8 +3,8 @@
 server publishes its episode stream), the ViewerApp in this process and headless Chromium.
 
 Chromium: Debian's package (`apt-get install -y chromium chromium-driver`), driven by the
-playwright Python package with executable_path=/usr/bin/chromium; tests that need it skip when
-it is missing.
+playwright Python package with executable_path=/usr/bin/chromium ($PRIOR_CHROMIUM overrides the
+path); tests that need it skip when it is missing.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from prior_common.protocol.codec import pack, unpack
 from prior_common.protocol.messages import InfoReply, ResetRequest, StepRequest
 from prior_common.protocol.session import open_session
 
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+CHROMIUM = os.environ.get("PRIOR_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"]
 CHROMIUM_INSTALL = "apt-get update && apt-get install -y chromium chromium-driver"
 VIEWPORT = {"width": 1280, "height": 800}

@@ -50,6 +50,11 @@ class Sim:
     def stop(self) -> None:
         if self.proc is not None:
             self.proc.stop()
+            time.sleep(0.2)  # its reader thread reaches EOF
+            try:
+                self.proc.proc.stdout.close()
+            except (OSError, ValueError):
+                pass
             self.proc = None
         if self.streamer is not None:
             self.streamer.stop()
@@ -151,7 +156,8 @@ def test_learner_status_and_estimates_reach_the_panels(chromium, viewer, sim, cl
     try:
         wait_for_scene(page, viewer)
         status = {"iteration": 42, "steps_per_s": 12345.0, "mean_reward": 3.5, "mean_episode_length": 8.5,
-                  "terrain_levels": {"pyramid_stairs": 2.5, "boxes": 1.0}, "servers": [SERVER_ID]}
+                  "terrain_levels": {"pyramid_stairs": 2.5, "boxes": 1.0},
+                  "servers": [{"id": SERVER_ID, "envs": 2}]}  # as services/learner/status_publisher.py sends it
         hat = np.linspace(-0.2, 0.3, 2 * 17 * 11, dtype=np.float32).reshape(2, 17, 11)
         est = {"type": "estimates", "env_ids": np.array([0, 1], np.int32), "height_scan_hat": hat,
                "base_lin_vel_hat": np.array([[0.4, 0.0, 0.0], [0.1, 0.1, 0.0]], np.float32)}
@@ -160,6 +166,7 @@ def test_learner_status_and_estimates_reach_the_panels(chromium, viewer, sim, cl
             client_session.put(keys.LEARNER_STATUS, pack({"type": "learner_status", **status}))
             client_session.put(keys.learner_estimates(SERVER_ID), pack(est))
             return ("12,345" in viewer.g_status_md.content and "pyramid stairs" in viewer.g_status_md.content
+                    and f"{SERVER_ID} (2 envs)" in viewer.g_status_md.content
                     and "estimator" in viewer.g_scan.label and "+0.40" in viewer.g_vel_md.content)
 
         wait_for(published_and_shown, 30, poll_s=0.5, what="the learner streams in the panels")

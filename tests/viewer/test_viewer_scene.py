@@ -59,7 +59,8 @@ def test_terrain_tiles_are_the_visible_surface_of_the_boxes_at_their_grid_origin
         covered = (heights_from_boxes(pos, size, grid) > 0).mean() * (2 * half) ** 2
         assert area == pytest.approx(covered, rel=0.03, abs=0.05)
         # vertical faces face the low side: in front the terrain is at most their bottom, behind at least their top
-        centre = quads[wall].mean(1)
+        w = rng.uniform(0.2, 0.8, (int(wall.sum()), 1))  # a point along the face, off the seams
+        centre = quads[wall, 0] + w * (quads[wall, 1] - quads[wall, 0])
         front = heights_from_boxes(pos, size, centre[:, :2] + 1e-3 * normal[wall, :2])
         back = heights_from_boxes(pos, size, centre[:, :2] - 1e-3 * normal[wall, :2])
         assert np.all(front <= quads[wall, :, 2].min(1) + 1e-4) and np.all(back >= quads[wall, :, 2].max(1) - 1e-4)
