@@ -304,9 +304,9 @@ class LocomotionEnv:
         if self.cfg.sensors.noise.enabled:
             noisy = clean + self.rng.uniform(-1, 1, clean.shape).astype(np.float32) * self.noise_scale
         scan = np.clip(self.qpos[:, 2:3] - self.cfg.sensors.height_scan.offset - scan_h, -1.0, 1.0)
-        contact = self._foot_contact()[0]
+        contact, force = self._foot_contact()
         privileged = np.concatenate([
-            contact.astype(np.float64), np.linalg.norm(self._foot_contact()[1], axis=2) / 400.0,
+            contact.astype(np.float64), np.linalg.norm(force, axis=2) / 400.0,
             self.randomizer.sampled_friction[:, None], (self.qpos[:, 2] - base_h)[:, None],
             self.randomizer.sampled_payload[:, None] / 5.0, self.gait.stance_ratio[:, None]], axis=1)
         obs = {
