@@ -130,7 +130,7 @@ class RandomizationConfig(Strict):
 
 class RewardTerm(Strict):
     weight: float
-    params: dict[str, float] = Field(default_factory=dict)
+    params: dict[str, float | list[str]] = Field(default_factory=dict)  # numbers, or names (joints)
 
 
 def default_reward_terms() -> dict[str, RewardTerm]:
@@ -154,6 +154,7 @@ def default_reward_terms() -> dict[str, RewardTerm]:
         # safety
         "joint_limits": T(weight=-2.0),
         "feet_distance": T(weight=-1.0, params={"min": 0.12}),
+        "joint_deviation": T(weight=-0.5, params={"joints": ["hip_roll", "hip_yaw"]}),
         # landing state (Table I)
         "feet_air_time": T(weight=1.25, params={"threshold": 0.3}),
         "feet_slide": T(weight=-0.10),

@@ -367,7 +367,7 @@ class LocomotionEnv:
         state = StepState(
             dt=self.dt, commands=self.commands, base_lin_vel=lin, base_ang_vel=ang, projected_gravity=gravity,
             base_height=np.nan_to_num(height), q=np.nan_to_num(q), qd=np.nan_to_num(qd), qd_prev=self.prev_qd,
-            dq=np.nan_to_num(q - self.prev_q), q_limits=self.q_limits,
+            dq=np.nan_to_num(q - self.prev_q), q_limits=self.q_limits, q_default=self.default_leg_q,
             torques=self.actuator_force[:, :12], action=self.actions, prev_action=self.prev_actions,
             foot_pos=feet, foot_vel=(feet - self.prev_foot_pos) / self.dt, foot_height=feet[:, :, 2] - feet_h,
             foot_contact=contact, foot_force=force, first_contact=first, air_time_at_touchdown=air_at_touchdown,

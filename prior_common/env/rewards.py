@@ -13,6 +13,8 @@ from typing import Callable
 
 import numpy as np
 
+from prior_common.robot.constants import LEG_JOINT_NAMES, LEG_JOINTS_PER_SIDE
+
 
 @dataclass
 class StepState:
@@ -29,6 +31,7 @@ class StepState:
     qd_prev: np.ndarray  # (N, 12)
     dq: np.ndarray  # (N, 12) q − q of the previous control step
     q_limits: np.ndarray  # (12, 2) soft limits
+    q_default: np.ndarray  # (12,) the default leg pose
     torques: np.ndarray  # (N, 12)
     action: np.ndarray  # (N, 12)
     prev_action: np.ndarray  # (N, 12)
@@ -132,6 +135,21 @@ def joint_torque(s, p):
 def joint_limits(s, p):
     lo, hi = s.q_limits[:, 0], s.q_limits[:, 1]
     return np.sum(np.clip(lo - s.q, 0, None) + np.clip(s.q - hi, 0, None), axis=1)
+
+
+@reward
+def joint_deviation(s, p):
+    """Σ |q − q_default| over the joints named in params["joints"] (leg joint suffixes such as
+    "hip_roll", both sides). Keeps hip roll/yaw near neutral, as Isaac Lab's humanoid configs do:
+    without it an early policy can settle into a splayed-leg shuffle that the gait terms,
+    exp(−λe), no longer pull it out of."""
+    names = list(p.get("joints", ("hip_roll", "hip_yaw")))
+    unknown = sorted(set(names) - set(LEG_JOINTS_PER_SIDE))
+    if unknown:
+        raise ValueError(f"rewards.terms.joint_deviation.params.joints: unknown {unknown}; leg joints are "
+                         f"{list(LEG_JOINTS_PER_SIDE)}")
+    idx = [i for i, n in enumerate(LEG_JOINT_NAMES) if n.split("_", 1)[1] in names]
+    return np.sum(np.abs(s.q[:, idx] - s.q_default[idx]), axis=1)
 
 
 @reward

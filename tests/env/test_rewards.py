@@ -17,7 +17,7 @@ def state(n=2, **kw) -> StepState:
     base = dict(
         dt=DT, commands=z(3), base_lin_vel=z(3), base_ang_vel=z(3), projected_gravity=np.tile([0.0, 0.0, -1.0], (n, 1)),
         base_height=np.full(n, 0.64), q=z(12), qd=z(12), qd_prev=z(12), dq=z(12),
-        q_limits=np.tile([-1.0, 1.0], (12, 1)), torques=z(12), action=z(12), prev_action=z(12),
+        q_limits=np.tile([-1.0, 1.0], (12, 1)), q_default=np.zeros(12), torques=z(12), action=z(12), prev_action=z(12),
         foot_pos=np.tile([[0.0, 0.1, 0.0], [0.0, -0.1, 0.0]], (n, 1, 1)), foot_vel=z(2, 3), foot_height=z(2),
         foot_contact=np.ones((n, 2), bool), foot_force=z(2, 3), first_contact=np.zeros((n, 2), bool),
         air_time_at_touchdown=z(2), foot_edge_distance=np.full((n, 2), np.inf), failed=np.zeros(n, bool),
@@ -266,6 +266,22 @@ def test_lambdas_come_from_the_state():
     q[0, 0] = 0.1
     s = state(n=1, q=q, theta_d=th, lambdas={"pos": 100.0})
     assert r("gait_pos", s) == pytest.approx([math.exp(-1.0)])
+
+
+@covers("joint_deviation")
+def test_joint_deviation_counts_only_the_named_joints():
+    q = np.zeros((2, 12))
+    q[0, 1], q[0, 7] = 0.3, -0.2  # left and right hip roll
+    q[1, 3] = 0.5  # a knee: not a named joint
+    r = REWARD_FUNCTIONS["joint_deviation"](state(q=q), {"joints": ["hip_roll", "hip_yaw"]})
+    np.testing.assert_allclose(r, [0.5, 0.0])
+    r = REWARD_FUNCTIONS["joint_deviation"](state(q=q, q_default=np.full(12, 0.1)), {"joints": ["knee"]})
+    np.testing.assert_allclose(r, [0.2, 0.5])  # |0 − 0.1| · 2 and |0.5 − 0.1| + |0 − 0.1|
+
+
+def test_joint_deviation_names_an_unknown_joint():
+    with pytest.raises(ValueError, match="hip_wobble"):
+        REWARD_FUNCTIONS["joint_deviation"](state(), {"joints": ["hip_wobble"]})
 
 
 def test_every_registered_term_is_tested():

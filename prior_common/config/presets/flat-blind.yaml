@@ -4,7 +4,10 @@
 # Tuned against the standing-still optimum (shared/NOTES.md): reference-gait tracking and
 # contact agreement weigh more than in the paper's mix, so stepping pays from the first
 # iterations; milder initial-state and CoM randomisation so early episodes last long enough
-# to learn from.
+# to learn from. The first run (iteration 875) settled into a splayed-leg shuffle (hip roll
+# 0.8 rad, knee straight) where gait_pos = exp(−5·||θ − θ_d||²) was 0 and so pulled nothing:
+# λ_pos 2 keeps that term's gradient alive far from the reference, and joint_deviation (the
+# default −0.5 on hip roll/yaw) rules the splay out.
 base: cpu-small
 name: flat-blind
 env:
@@ -35,6 +38,8 @@ rewards:
     gait_delta: {weight: 0.2}
     gait_ankle: {weight: 0.2}
     gait_vel: {weight: 0.2}
+gait:
+  reward_lambdas: {pos: 2.0}
 learner:
   use_depth: false
   max_iterations: 3000
