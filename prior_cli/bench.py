@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import sys
 
 from prior_cli.common import add_preset_args, load_config
 
@@ -18,6 +19,7 @@ def register(sub) -> None:
     s.add_argument("--envs", type=int, default=64)
     s.add_argument("--seconds", type=float, default=5.0)
     s.add_argument("--threads", type=int, default=2)
+    s.add_argument("--rounds", type=int, default=5, help="interleaved timing rounds; rates are medians")
     s.add_argument("--json", action="store_true", help="print JSON only")
     add_preset_args(s)
     s.set_defaults(func=cmd_sim)
@@ -36,6 +38,7 @@ def cmd_sim(args) -> int:
     from prior_common.env.bench import run_sim_bench
 
     cfg = load_config(args)
-    result = run_sim_bench(cfg, args.envs, args.seconds, args.threads)
+    log = None if args.json else (lambda line: print(line, file=sys.stderr, flush=True))
+    result = run_sim_bench(cfg, args.envs, args.seconds, args.threads, rounds=args.rounds, log=log)
     print(json.dumps(result))
     return 0

@@ -1,11 +1,17 @@
 """`prior bench sim`: control steps per second (summed over envs), depth and height scan on,
-measured side by side in one run:
+measured side by side in one run. The three loops are built first, then timed in interleaved
+rounds and each rate is the median over rounds, so a neighbour's load on a shared machine hits
+all three alike instead of whichever happened to run at the time:
 
-- ceiling: a bare Batch.step(nstep=decimation) loop of the env's own model and sensors, with
-  only ctrl writes between steps (what MuJoCo alone costs);
+- ceiling: a bare Batch.step(nstep=decimation) loop over the env's own Batch, after a reset: the
+  same model and sensors, each sim's own terrain tile and randomised physics, with only ctrl
+  writes between steps (what MuJoCo alone costs for this workload). A Batch of the bare model
+  would step robots standing on parked terrain slots with nominal physics, which is cheaper
+  than the env's work and so not its ceiling;
 - env: LocomotionEnv.step, observations, rewards, terminations and resets included;
-- naive: a hand-written loop over one MjData per env, mj_step × decimation, and mj_multiRay
-  for the same depth rays (at the same 30 Hz) and the same height-scan rays, on one thread.
+- naive: a hand-written loop over one MjModel and MjData per env (the env's own, as for the
+  ceiling), mj_step × decimation, and mj_multiRay for the same depth rays (at the same 30 Hz)
+  and the same height-scan rays, on one thread.
 """
 
 from __future__ import annotations
@@ -14,47 +20,57 @@ import time
 
 import mujoco
 import numpy as np
-from mujoco import batch as mjbatch
 
 from prior_common.config.schema import PriorConfig
 from prior_common.env import observations as O
-from prior_common.env.scene import build_scene
 from prior_common.robot import constants as C
 
 
-def _timed(step, seconds: float, warmup: int = 3) -> float:
-    for _ in range(warmup):
-        step()
+def _rate(step, seconds: float) -> float:
+    """Calls per second of step() over about `seconds`."""
     n, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
+    while True:
         step()
         n += 1
-    return n / (time.perf_counter() - start)
+        elapsed = time.perf_counter() - start
+        if elapsed >= seconds:
+            return n / elapsed
 
 
-def bench_ceiling(cfg: PriorConfig, num_envs: int, threads: int, seconds: float) -> float:
-    _, model, _ = build_scene(cfg)
-    batch = mjbatch.Batch(model, num_envs, threads)
-    ctrl = batch.bind("ctrl")
-    batch.bind("sensordata")
-    batch.reset(keyframe=0)
-    rng = np.random.default_rng(0)
-    default = np.array(C.DEFAULT_JOINT_POS)
-
-    def step():
-        ctrl[:] = default + 0.05 * rng.standard_normal(ctrl.shape)
-        batch.step(nstep=cfg.env.decimation)
-
-    return _timed(step, seconds) * num_envs
-
-
-def bench_env(cfg: PriorConfig, num_envs: int, threads: int, seconds: float) -> float:
+def ceiling_loop(cfg: PriorConfig, num_envs: int, threads: int):
+    """One control step of the bare Batch loop (see the module docstring)."""
     from prior_common.env import LocomotionEnv
 
     env = LocomotionEnv(cfg, num_envs=num_envs, num_threads=threads)
     env.reset()
     rng = np.random.default_rng(0)
-    return _timed(lambda: env.step(0.2 * rng.standard_normal((num_envs, 12))), seconds) * num_envs
+    default = np.array(C.DEFAULT_JOINT_POS)
+    noise = cfg.robot.action_scale * 0.2  # the leg targets move as env_loop's actions move them
+
+    def step():
+        ctrl = np.broadcast_to(default, env.ctrl.shape).copy()
+        ctrl[:, :C.NUM_ACTIONS] += noise * rng.standard_normal((num_envs, C.NUM_ACTIONS))
+        env.ctrl[:] = ctrl
+        env.batch.step(nstep=cfg.env.decimation)
+
+    return step
+
+
+def env_loop(cfg: PriorConfig, num_envs: int, threads: int):
+    """One LocomotionEnv.step, and a dict counting steps and resets (falls and time-outs)."""
+    from prior_common.env import LocomotionEnv
+
+    env = LocomotionEnv(cfg, num_envs=num_envs, num_threads=threads)
+    env.reset()
+    rng = np.random.default_rng(0)
+    counts = {"steps": 0, "resets": 0}
+
+    def step():
+        _, _, terminated, truncated, _ = env.step(0.2 * rng.standard_normal((num_envs, 12)))
+        counts["steps"] += 1
+        counts["resets"] += int(np.sum(terminated | truncated))
+
+    return step, counts
 
 
 def camera_rays(model: mujoco.MjModel, data: mujoco.MjData, cam: int, rows: int, cols: int):
@@ -69,15 +85,24 @@ def camera_rays(model: mujoco.MjModel, data: mujoco.MjData, cam: int, rows: int,
     return data.cam_xpos[cam].copy(), world / np.linalg.norm(world, axis=1, keepdims=True)
 
 
-def bench_naive(cfg: PriorConfig, num_envs: int, seconds: float) -> float:
+def naive_loop(cfg: PriorConfig, num_envs: int):
+    """One control step of: one MjModel and MjData per env, taken from a reset env's Batch (same tiles, same randomised physics,
+    same start states), stepped in a Python loop on one thread; depth and height-scan rays by mj_multiRay."""
+    from prior_common.env import LocomotionEnv
+
     depth_cfg = cfg.sensors.depth
-    bare = cfg.model_copy(deep=True)
-    bare.sensors.depth.enabled = False
-    _, model, idx = build_scene(bare)
-    datas = [mujoco.MjData(model) for _ in range(num_envs)]
-    for d in datas:
-        mujoco.mj_resetDataKeyframe(model, d, 0)
-        mujoco.mj_forward(model, d)
+    env = LocomotionEnv(cfg, num_envs=num_envs, num_threads=1)
+    env.reset()
+    idx = env.idx
+    models, datas = [], []
+    for i in range(num_envs):
+        m = env.batch.get_model(i)
+        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_SENSOR)  # this loop casts the depth rays itself
+        d = env.batch.get_data(i)
+        mujoco.mj_forward(m, d)
+        models.append(m)
+        datas.append(d)
+    model = models[0]
     cam = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, C.DEPTH_CAMERA)
     rows, cols = depth_cfg.crop
     n_rays = rows * cols
@@ -93,9 +118,12 @@ def bench_naive(cfg: PriorConfig, num_envs: int, seconds: float) -> float:
     next_depth = np.zeros(num_envs)
     torso = idx.torso_body
 
+    noise = cfg.robot.action_scale * 0.2
+
     def step():
-        for i, d in enumerate(datas):
-            d.ctrl[:] = default + 0.05 * rng.standard_normal(model.nu)
+        for i, (model, d) in enumerate(zip(models, datas)):
+            d.ctrl[:] = default
+            d.ctrl[:C.NUM_ACTIONS] += noise * rng.standard_normal(C.NUM_ACTIONS)
             for _ in range(cfg.env.decimation):
                 mujoco.mj_step(model, d)
                 if d.time >= next_depth[i]:
@@ -113,19 +141,32 @@ def bench_naive(cfg: PriorConfig, num_envs: int, seconds: float) -> float:
             mujoco.mj_multiRay(model, d, origin, dirs.ravel(), group, 1, -1, geomid[:n_scan], dist[:n_scan],
                                None, n_scan, -1)
 
-    return _timed(step, seconds, warmup=1) * num_envs
+    return step
 
 
-def run_sim_bench(cfg: PriorConfig, num_envs: int, seconds: float, threads: int) -> dict:
+def run_sim_bench(cfg: PriorConfig, num_envs: int, seconds: float, threads: int, rounds: int = 5,
+                  log=None) -> dict:
+    """`seconds` of timing per loop, split into `rounds` interleaved rounds; rates are medians."""
     cfg = cfg.model_copy(deep=True)
     cfg.sensors.depth.enabled = True
-    ceiling = bench_ceiling(cfg, num_envs, threads, seconds)
-    env = bench_env(cfg, num_envs, threads, seconds)
-    naive = bench_naive(cfg, num_envs, seconds)
+    env_step, counts = env_loop(cfg, num_envs, threads)
+    loops = {"ceiling": ceiling_loop(cfg, num_envs, threads), "env": env_step, "naive": naive_loop(cfg, num_envs)}
+    for step in loops.values():  # warm-up: first-call allocations, caches
+        step()
+    rates: dict[str, list[float]] = {name: [] for name in loops}
+    for r in range(rounds):
+        for name, step in loops.items():
+            rates[name].append(_rate(step, seconds / rounds) * num_envs)
+        if log:
+            log(f"round {r + 1}/{rounds}: " + ", ".join(f"{k} {v[-1]:.0f}" for k, v in rates.items()))
+    ceiling, env, naive = (float(np.median(rates[k])) for k in ("ceiling", "env", "naive"))
     return {
         "envs": num_envs, "threads": threads, "depth": list(cfg.sensors.depth.crop),
-        "height_scan": list(cfg.sensors.height_scan.shape),
+        "height_scan": list(cfg.sensors.height_scan.shape), "rounds": rounds,
         "ceiling": round(ceiling, 1), "env": round(env, 1), "naive": round(naive, 1),
         "env_over_ceiling": round(env / ceiling, 3), "env_over_naive": round(env / naive, 3),
+        "ceiling_over_naive": round(ceiling / naive, 3),
+        "env_resets_per_step": round(counts["resets"] / max(counts["steps"], 1), 3),
+        "spread": {k: [round(min(v), 1), round(max(v), 1)] for k, v in rates.items()},
         "unit": "control steps per second, summed over envs",
     }

@@ -114,7 +114,7 @@ class _AdapterEnv(LocomotionEnv):
             if self.capture_final and ids_arr.size:
                 main, self.rng = self.rng, self._final_rng  # the observation noise of the final obs
                 try:
-                    self.final_obs = self._observe()
+                    self.final_obs = self._observe(np.zeros(0, np.int64), peek=True)  # before the reset: the step heights hold
                 finally:
                     self.rng = main
         super().reset_ids(ids)

@@ -25,8 +25,8 @@ from prior_common.robot.z1 import STANDING_BASE_HEIGHT
 from prior_common.terrain.curriculum import TerrainCurriculum
 from prior_common.terrain.geometry import distance_to_edges
 from prior_common.terrain.grid import TerrainGrid
+from prior_common.terrain.height_lookup import HeightLookup
 
-RAY_TOP = 5.0  # height-scan rays start this far above the base, pointing down
 TERMINATION_REASONS = ("base_contact", "tilt", "low_base", "diverged")
 
 
@@ -67,8 +67,7 @@ class LocomotionEnv:
         hs = cfg.sensors.height_scan
         self.scan_shape = hs.shape
         self.scan_points = O.height_scan_points(self.scan_shape, hs.resolution)
-        self.terrain_group = np.zeros(6, dtype=np.uint8)
-        self.terrain_group[C.TERRAIN_GEOM_GROUP] = 1
+        self.heights = HeightLookup.from_grid(self.grid)
         self.sole_offset = np.array([0.03, 0.0, -0.05])  # ankle-roll body frame → sole centre
 
         # per-env buffers
@@ -84,6 +83,9 @@ class LocomotionEnv:
         self.prev_qd = np.zeros((n, 12))
         self.prev_q = np.zeros((n, 12))
         self.depth_bias = np.zeros(n)
+        self._depth_raw: np.ndarray | None = None  # the frame behind _depth_obs
+        self._depth_obs: np.ndarray | None = None
+        self._depth_stale = np.ones(n, dtype=bool)  # reset since: redraw the noise with the new bias
         self.box_pos = np.zeros((n, cfg.terrain.max_boxes, 3))
         self.box_size = np.zeros((n, cfg.terrain.max_boxes, 3))
         self.edges = np.zeros((n,) + self.grid.edge_table.shape[2:])
@@ -91,8 +93,8 @@ class LocomotionEnv:
         self.diverged = np.zeros(n, dtype=bool)
         self.total_steps = 0
         self._obs: dict[str, np.ndarray] = {}
-        self._step_rays = None
         self._first_reset = True
+        self._step_heights = None  # (base, feet, scan) terrain heights of the current step's evaluation
 
     # ---- public API -----------------------------------------------------------------------
 
@@ -157,6 +159,7 @@ class LocomotionEnv:
         self.prev_q[ids] = q[:, :12]
         self.diverged[ids] = False
         d = self.cfg.sensors.depth
+        self._depth_stale[ids] = True
         self.depth_bias[ids] = self.rng.uniform(d.bias[0], d.bias[1], ids.size) if self.cfg.sensors.noise.enabled else 0.0
         self.prev_foot_pos[ids] = self._foot_positions()[ids]
 
@@ -199,6 +202,7 @@ class LocomotionEnv:
         if done_ids.size:
             self.reset_ids(done_ids)
         self._obs = self._observe(done_ids)
+        self._step_heights = None
         info = {"log": log, "time_outs": timed_out & ~failed, "episode_return_done": finished_returns}
         return self._obs, reward.astype(np.float32), failed, timed_out & ~failed, info
 
@@ -234,37 +238,47 @@ class LocomotionEnv:
         rot = self.xmat[:, self.idx.foot_bodies].reshape(-1, 2, 3, 3)
         return xp + rot @ self.sole_offset
 
-    def _rays(self, ids=None):
-        """Terrain height under the base, the two feet and the height-scan grid: one Batch.ray call."""
-        qpos = self.qpos if ids is None else self.qpos[ids]
-        n = qpos.shape[0]
+    def _terrain_heights(self, ids: np.ndarray | None = None):
+        """Terrain height (exact, from the tile's boxes) under the base (n,), the soles (n, 2) and
+        the yaw-aligned height-scan points (n, P) of envs ids (default all)."""
+        ids = slice(None) if ids is None else ids
+        qpos = self.qpos[ids]
         base = qpos[:, :3]
         yaw = O.yaw_of(qpos[:, 3:7])
         c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
         px, py = self.scan_points[:, 0][None], self.scan_points[:, 1][None]
         scan_xy = np.stack([base[:, :1] + c * px - s * py, base[:, 1:2] + s * px + c * py], axis=-1)
-        feet = self._foot_positions() if ids is None else self._foot_positions()[ids]
-        xy = np.concatenate([base[:, None, :2], feet[:, :, :2], scan_xy], axis=1)  # (n, 3+P, 2)
-        top = base[:, 2:3] + RAY_TOP
-        pnt = np.concatenate([xy, np.broadcast_to(top[:, :, None], xy.shape[:2] + (1,))], axis=-1)
-        vec = np.broadcast_to(np.array([0.0, 0.0, -1.0]), pnt.shape)
-        dist, _ = self.batch.ray(np.ascontiguousarray(pnt), np.ascontiguousarray(vec), geomgroup=self.terrain_group,
-                                 ids=ids)
-        h = np.where(dist < 0, -10.0, top - dist)  # a miss (nothing below) reads deep
+        xy = np.concatenate([base[:, None, :2], self._foot_positions()[ids, :, :2], scan_xy], axis=1)  # (n, 3+P, 2)
+        h = self.heights(self.tile[ids, 0] * self.grid.cols + self.tile[ids, 1], xy)
         return h[:, 0], h[:, 1:3], h[:, 3:]
 
-    def _depth(self, ids=None) -> np.ndarray | None:
+    def _depth(self, peek: bool = False) -> np.ndarray | None:
+        """The normalised, noisy depth image (N, rows, cols). The rangefinder renews a frame at 30 Hz
+        while control runs at 50 Hz, so only envs whose frame changed (or that were reset: new
+        bias) are normalised and noised again; a repeated frame keeps its noise, as a camera's does.
+        peek: the same image, leaving the kept frames as they are (an extra observation)."""
         d = self.cfg.sensors.depth
         if not d.enabled:
             return None
         rows, cols = d.crop
-        sd = self.sensordata if ids is None else self.sensordata[ids]
-        raw = sd[:, self.idx.depth_adr:self.idx.depth_adr + rows * cols].reshape(-1, rows, cols)
-        depth = O.normalise_depth(raw, d.near, d.far)
-        if self.cfg.sensors.noise.enabled:
-            bias = self.depth_bias if ids is None else self.depth_bias[ids]
-            depth = O.depth_noise(depth, bias, d.noise_std, d.hole_prob, d.near, d.far, self.rng)
-        return depth
+        raw = self.sensordata[:, self.idx.depth_adr:self.idx.depth_adr + rows * cols].reshape(-1, rows, cols)
+        if self._depth_raw is None:
+            self._depth_raw, self._depth_obs = raw.copy(), np.zeros(raw.shape, np.float32)
+            self._depth_stale[:] = True
+        ids = np.flatnonzero(self._depth_stale | np.any(raw != self._depth_raw, axis=(1, 2)))
+        if ids.size:
+            fresh = raw[ids]
+            depth = O.normalise_depth(fresh, d.near, d.far)
+            if self.cfg.sensors.noise.enabled:
+                depth = O.depth_noise(depth, self.depth_bias[ids], d.noise_std, d.hole_prob, d.near, d.far, self.rng)
+            if peek:
+                out = self._depth_obs.copy()
+                out[ids] = depth
+                return out
+            self._depth_raw[ids], self._depth_obs[ids] = fresh, depth
+        if not peek:
+            self._depth_stale[:] = False
+        return self._depth_obs.copy()
 
     def full_depth(self) -> np.ndarray:
         """Noise-free 45×80 footprint (normalised), only on an env built with full_footprint=True."""
@@ -288,17 +302,16 @@ class LocomotionEnv:
         qd = qvel[:, self.idx.leg_dof_adr]
         return quat, lin, ang, gravity, q, qd
 
-    def _observe(self, reset_ids: np.ndarray | None = None) -> dict[str, np.ndarray]:
-        """Observations of every env; terrain rays are reused from this step's evaluation except
-        for the envs just reset (reset_ids), whose rays are cast again at their new pose."""
+    def _observe(self, reset_ids: np.ndarray | None = None, peek: bool = False) -> dict[str, np.ndarray]:
+        """Observations of every env. Inside step the terrain heights of this step's evaluation are
+        reused, except for the envs just reset (reset_ids); peek: see _depth."""
         quat, lin, ang, gravity, q, qd = self._kinematics()
-        if reset_ids is None or self._step_rays is None:
-            base_h, _, scan_h = self._rays()
+        if self._step_heights is None or reset_ids is None:
+            base_h, _, scan_h = self._terrain_heights()
         else:
-            base_h, _, scan_h = (a.copy() for a in self._step_rays)
+            base_h, _, scan_h = (h.copy() for h in self._step_heights)
             if reset_ids.size:
-                rb, _, rs = self._rays(reset_ids)
-                base_h[reset_ids], scan_h[reset_ids] = rb, rs
+                base_h[reset_ids], _, scan_h[reset_ids] = self._terrain_heights(reset_ids)
         clean = O.proprio(ang, gravity, self.commands, q - self.default_leg_q, qd, self.actions)
         noisy = clean
         if self.cfg.sensors.noise.enabled:
@@ -315,7 +328,7 @@ class LocomotionEnv:
             "height_scan": scan.astype(np.float32), "base_lin_vel": lin.astype(np.float32),
             "privileged": privileged.astype(np.float32),
         }
-        depth = self._depth()
+        depth = self._depth(peek)
         if depth is not None:
             obs["depth"] = depth
         return obs
@@ -338,8 +351,8 @@ class LocomotionEnv:
     def _evaluate(self):
         cfg = self.cfg
         quat, lin, ang, gravity, q, qd = self._kinematics()
-        self._step_rays = self._rays()
-        base_h, feet_h, _ = self._step_rays
+        self._step_heights = self._terrain_heights()
+        base_h, feet_h, _ = self._step_heights
         feet = self._foot_positions()
         contact, force = self._foot_contact()
         self.air_time += self.dt

@@ -13,17 +13,26 @@ PROPRIO_LAYOUT = (("ang_vel", 3), ("projected_gravity", 3), ("command", 3), ("jo
                   ("joint_vel", 12), ("prev_action", 12))
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise a × b of (N, 3) arrays; np.cross's axis handling costs more than the product at this size."""
+    ax, ay, az = a[:, 0], a[:, 1], a[:, 2]
+    bx, by, bz = b[:, 0], b[:, 1], b[:, 2]
+    return np.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], axis=1)
+
+
 def quat_rotate_inverse(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Rotate world vectors v (N, 3) into the frames of quaternions q (N, 4), wxyz."""
     w, u = q[:, :1], q[:, 1:]
-    t = 2.0 * np.cross(u, v)
-    return v - w * t + np.cross(u, t)
+    v = np.broadcast_to(v, u.shape)
+    t = 2.0 * cross(u, v)
+    return v - w * t + cross(u, t)
 
 
 def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     w, u = q[:, :1], q[:, 1:]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
+    v = np.broadcast_to(v, u.shape)
+    t = 2.0 * cross(u, v)
+    return v + w * t + cross(u, t)
 
 
 def yaw_of(q: np.ndarray) -> np.ndarray:
@@ -67,6 +76,7 @@ def depth_noise(depth: np.ndarray, bias: np.ndarray, std: float, hole_prob: floa
     noise = rng.standard_normal(depth.shape, dtype=np.float32)
     noise *= np.float32(std / scale)
     noisy = depth + noise + (bias / scale).astype(np.float32)[:, None, None]
-    if hole_prob > 0:
-        noisy[rng.random(depth.shape, dtype=np.float32) < hole_prob] = 1.0
+    if hole_prob > 0:  # a binomial count of holes at uniform pixels: far cheaper than one uniform per pixel
+        holes = rng.integers(0, noisy.size, rng.binomial(noisy.size, hole_prob))
+        noisy.reshape(-1)[holes] = 1.0
     return np.clip(noisy, 0.0, 1.0).astype(np.float32)

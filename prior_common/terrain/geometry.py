@@ -90,19 +90,21 @@ def pad_edges(edges: list[np.ndarray], size: int | None = None) -> np.ndarray:
 def distance_to_edges(edges: np.ndarray, xy: np.ndarray, heights: np.ndarray | None = None) -> np.ndarray:
     """Horizontal distance (N, M) from points xy (N, M, 2) to the nearest face in edges (N, E, 6).
 
+    Faces of box terrain are axis-aligned segments with x0 ≤ x1 and y0 ≤ y1 (terrain_edges makes them so), so
+    the distance to one is that to a degenerate rectangle: hypot of the per-axis overshoots.
     With the terrain heights under the points (N, M), only the faces whose high side is at that height count:
     the drops off the surface each point stands on (step nosing, gap rim, box top edge), not the risers up
     from it. NaN rows of edges are padding; inf where no face counts (a plane tile; the floor with heights).
     """
-    start = edges[:, None, :, 0:2]
-    direction = edges[:, None, :, 2:4] - start
-    rel = np.asarray(xy)[:, :, None, :] - start  # (N, M, E, 2)
-    length2 = np.sum(direction * direction, axis=-1)
-    t = np.clip(np.sum(rel * direction, axis=-1) / np.where(length2 > 0, length2, 1.0), 0.0, 1.0)
-    distance = np.linalg.norm(rel - t[..., None] * direction, axis=-1)
+    xy = np.asarray(xy)
+    px, py = xy[:, :, None, 0], xy[:, :, None, 1]  # (N, M, 1)
+    e = edges[:, None]  # (N, 1, E, 6)
+    dx = np.maximum(np.maximum(e[..., 0] - px, px - e[..., 2]), 0.0)
+    dy = np.maximum(np.maximum(e[..., 1] - py, py - e[..., 3]), 0.0)
+    distance = np.hypot(dx, dy)
     counts = ~np.isnan(distance)
     if heights is not None:
-        counts &= np.abs(edges[:, None, :, 5] - np.asarray(heights)[:, :, None]) <= _HEIGHT_TOL
+        counts &= np.abs(e[..., 5] - np.asarray(heights)[:, :, None]) <= _HEIGHT_TOL
     return np.min(np.where(counts, distance, np.inf), axis=-1, initial=np.inf)
 
 

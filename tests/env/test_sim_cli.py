@@ -36,7 +36,11 @@ def test_export_mjcf_with_a_terrain_tile_loads_in_stock_mujoco(tmp_path):
 
 
 def test_bench_sim_prints_one_json_object():
-    line = prior("bench", "sim", "--envs", "4", "--seconds", "0.3", "--threads", "1", "--json").strip().splitlines()[-1]
+    line = prior("bench", "sim", "--envs", "4", "--seconds", "0.3", "--threads", "1", "--rounds", "2",
+                 "--json").strip().splitlines()[-1]
     result = json.loads(line)
-    for key in ("ceiling", "env", "naive", "env_over_ceiling", "env_over_naive"):
+    for key in ("ceiling", "env", "naive", "env_over_ceiling", "env_over_naive", "ceiling_over_naive"):
         assert result[key] > 0
+    assert result["rounds"] == 2 and result["env_over_ceiling"] == round(result["env"] / result["ceiling"], 3)
+    for low, high in result["spread"].values():
+        assert 0 < low <= high

@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 from prior_common.terrain import GENERATORS, TerrainConfig, TerrainGrid, edge_distance, terrain_edges
+from prior_common.terrain.geometry import distance_to_edges
 from prior_common.terrain.grid import split_by_weight
 
 
@@ -171,3 +172,21 @@ def test_description_clips_boxes_to_the_tile(small_grid):
     unclipped = small_grid.description(clip_to_tile=False)["tiles"]
     inverted = next(t for t in unclipped if t["kind"] == "inverted_stairs")
     assert np.max(np.abs(inverted["box_pos"][:, :2]) + inverted["box_size"][:, :2]) > half
+
+
+def test_faces_are_sorted_axis_aligned_segments_and_distances_match_the_general_formula(small_grid):
+    """distance_to_edges relies on every face being axis-aligned with x0 ≤ x1, y0 ≤ y1."""
+    g = small_grid
+    table = g.edge_table.reshape(-1, g.max_edges, 6)
+    real = ~np.isnan(table[..., 0])
+    e = table[real]
+    assert np.all((e[:, 0] == e[:, 2]) | (e[:, 1] == e[:, 3]))
+    assert np.all(e[:, 0] <= e[:, 2]) and np.all(e[:, 1] <= e[:, 3])
+    xy = np.random.default_rng(2).uniform(-4, 4, size=(table.shape[0], 30, 2))
+    got = distance_to_edges(table, xy)
+    start, direction = table[:, None, :, 0:2], table[:, None, :, 2:4] - table[:, None, :, 0:2]
+    rel = xy[:, :, None, :] - start
+    t = np.clip(np.sum(rel * direction, -1) / np.maximum(np.sum(direction ** 2, -1), 1e-300), 0, 1)
+    general = np.linalg.norm(rel - t[..., None] * direction, axis=-1)
+    expected = np.min(np.where(np.isnan(general), np.inf, general), axis=-1)
+    np.testing.assert_allclose(got, expected, atol=1e-12)
