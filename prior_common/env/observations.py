@@ -65,8 +65,11 @@ def height_scan_points(shape: tuple[int, int], resolution: float) -> np.ndarray:
 
 def normalise_depth(raw: np.ndarray, near: float, far: float) -> np.ndarray:
     """Rangefinder depth (−1 on a miss) to [0, 1]: 0 at `near`, 1 at `far` or beyond or a miss."""
-    d = np.where(raw < 0, far, raw)
-    return np.clip((d - near) / (far - near), 0.0, 1.0).astype(np.float32)
+    d = raw.astype(np.float32)
+    d[raw < 0] = far
+    d -= np.float32(near)
+    d *= np.float32(1.0 / (far - near))
+    return np.clip(d, 0.0, 1.0, out=d)
 
 
 def depth_noise(depth: np.ndarray, bias: np.ndarray, std: float, hole_prob: float, near: float, far: float,
