@@ -26,6 +26,7 @@ from .messages import (
     ObsField,
     ResetReply,
     ResetRequest,
+    SelectRequest,
     StepReply,
     StepRequest,
 )
@@ -34,5 +35,5 @@ __all__ = [
     "ALLOWED_DTYPES", "DEFAULT_LIMITS", "PROTOCOL_VERSION", "Limits", "ProtocolError", "decode_array",
     "decode_arrays", "depth_from_mm", "depth_to_mm", "encode_array", "mm_to_normalized_depth",
     "normalized_depth_to_mm", "pack", "unpack", "DepthRange", "EpisodeFrame", "ErrorReply", "InfoReply",
-    "InfoRequest", "ObsField", "ResetReply", "ResetRequest", "StepReply", "StepRequest",
+    "InfoRequest", "ObsField", "ResetReply", "ResetRequest", "SelectRequest", "StepReply", "StepRequest",
 ]

@@ -6,6 +6,7 @@ import re
 
 PREFIX = "prior"
 SIM_LIVELINESS_ALL = f"{PREFIX}/sim/*"  # liveliness tokens of every sim server
+SIM_SELECT_ALL = f"{PREFIX}/sim/*/select"  # every server's select key (the learner follows them)
 EPISODES_ALL = f"{PREFIX}/episodes/*"
 LEARNER_STATUS = f"{PREFIX}/learner/status"
 LEARNER_ESTIMATES_ALL = f"{PREFIX}/learner/estimates/*"
@@ -38,12 +39,25 @@ def sim_step(server_id: str) -> str:
     return f"{sim_liveliness(server_id)}/step"
 
 
+def sim_select(server_id: str) -> str:
+    """Where a viewer asks the server which env's depth and height scan to stream (a put)."""
+    return f"{sim_liveliness(server_id)}/select"
+
+
 def episodes(server_id: str) -> str:
     return f"{PREFIX}/episodes/{check_server_id(server_id)}"
 
 
 def learner_estimates(server_id: str) -> str:
     return f"{PREFIX}/learner/estimates/{check_server_id(server_id)}"
+
+
+def server_id_from_select_key(key: str) -> str | None:
+    """'prior/sim/<id>/select' -> '<id>'; None for any other key."""
+    parts = str(key).split("/")
+    if len(parts) == 4 and parts[3] == "select":
+        return server_id_from_key("/".join(parts[:3]))
+    return None
 
 
 def server_id_from_key(key: str) -> str | None:

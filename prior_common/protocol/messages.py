@@ -223,6 +223,26 @@ class InfoRequest:
         return cls()
 
 
+@dataclass
+class SelectRequest:
+    """A viewer's ask (a put on ``prior/sim/<id>/select``): stream env `selected` (its depth and height
+    scan; it joins the watched envs) from now on. No reply; a bad one is logged and ignored."""
+
+    selected: int
+
+    def to_wire(self) -> dict:
+        return {"type": "select", "selected": int(self.selected)}
+
+    @classmethod
+    def from_wire(cls, m: dict, *, num_envs: int | None = None) -> SelectRequest:
+        expect_type(m, "select")
+        selected = get_int(m, "selected")
+        if num_envs is not None and selected >= num_envs:
+            raise ProtocolError(f"env {selected} does not exist: the server has {num_envs} envs (0-{num_envs - 1})",
+                                field="selected", code="invalid")
+        return cls(selected)
+
+
 # ----------------------------------------------------------------------------- replies
 
 @dataclass

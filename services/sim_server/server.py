@@ -4,6 +4,10 @@ Zenoh delivers queries on its own threads; the callbacks only put them on a queu
 work (reset, step, episode frames) runs on the thread that calls `serve()`, because the
 mujoco Batch is not thread-safe. Every request is validated; a bad one gets an error reply
 (Query.reply_err with an ErrorReply map) and the server goes on serving.
+
+Viewers pick the env whose depth and height scan the episode stream carries with a put on
+`prior/sim/<id>/select` (SelectRequest). The subscriber callback validates it and sets one int that
+the serve thread reads; a bad one is logged (rate-limited) and ignored.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from prior_common.protocol.messages import (
     InfoRequest,
     ResetReply,
     ResetRequest,
+    SelectRequest,
     StepReply,
     StepRequest,
     wire_observation_spec,
@@ -37,6 +42,7 @@ log = logging.getLogger("prior.sim_server")
 
 DEFAULT_MAX_REQUEST_BYTES = 4 * 1024 * 1024  # step requests carry N × 48 bytes of actions
 MAX_QUEUED_REQUESTS = 64  # more waiting requests than this are refused with "busy"
+SELECT_WARN_PERIOD_S = 5.0  # ignored selects: one log line per this period at most (a flood stays quiet)
 REPLY_LIMITS = Limits(max_message_bytes=512 * 1024 * 1024, max_array_bytes=512 * 1024 * 1024)
 
 
@@ -54,6 +60,7 @@ class SimServer:
         self.episode_period = 1.0 / episode_rate_hz if episode_rate_hz > 0 else float("inf")
         self.episode_rate_hz = episode_rate_hz
         self.watched = np.arange(min(int(watched_envs), env.num_envs))
+        self.selected = 0  # the env whose depth and height scan the episode stream carries
 
         cfg = env.cfg
         spec = env.observation_spec
@@ -63,6 +70,10 @@ class SimServer:
         self.last_log: dict[str, float] = {}
         self.requests = 0
         self.errors = 0
+        self.selects = 0  # accepted select messages
+        self.selects_ignored = 0
+        self._select_warned_at = -float("inf")
+        self._select_unlogged = 0
 
         self._queue: queue.Queue = queue.Queue(maxsize=MAX_QUEUED_REQUESTS)
         self._last_frame_t = 0.0
@@ -79,6 +90,7 @@ class SimServer:
         for kind, key in (("info", keys.sim_info(self.server_id)), ("reset", keys.sim_reset(self.server_id)),
                           ("step", keys.sim_step(self.server_id))):
             self._entities.append(s.declare_queryable(key, self._enqueue(kind, key)))
+        self._entities.append(s.declare_subscriber(keys.sim_select(self.server_id), self._on_select))
         self._publisher = s.declare_publisher(keys.episodes(self.server_id),
                                               congestion_control=zenoh.CongestionControl.DROP,
                                               priority=zenoh.Priority.BACKGROUND)
@@ -102,6 +114,33 @@ class SimServer:
                 query.reply_err(pack(ErrorReply("busy", f"{MAX_QUEUED_REQUESTS} requests already waiting").to_wire()))
         return callback
 
+    def _on_select(self, sample: zenoh.Sample) -> None:
+        """A viewer's SelectRequest (Zenoh thread): validate, then stream that env from the next frame on."""
+        try:
+            request = SelectRequest.from_wire(unpack(self._payload_bytes(sample.payload), limits=self.request_limits),
+                                              num_envs=self.env.num_envs)
+        except ProtocolError as e:
+            self._ignore_select(str(ErrorReply.from_exception(e)))
+            return
+        except Exception as e:  # noqa: BLE001 - whatever a sender puts there, the server keeps serving
+            self._ignore_select(f"{type(e).__name__}: {e}")
+            return
+        if request.selected != self.selected:
+            log.info("episode stream: selected env %d (was %d)", request.selected, self.selected)
+        self.selected = request.selected
+        self.selects += 1
+
+    def _ignore_select(self, reason: str) -> None:
+        self.selects_ignored += 1
+        now = time.monotonic()
+        if now - self._select_warned_at < SELECT_WARN_PERIOD_S:
+            self._select_unlogged += 1
+            return
+        more = f" ({self._select_unlogged} more ignored since the last report)" if self._select_unlogged else ""
+        self._select_warned_at, self._select_unlogged = now, 0
+        log.warning("ignored select message on %s: %s; still streaming env %d%s",
+                    keys.sim_select(self.server_id), reason, self.selected, more)
+
     def serve(self, stop: threading.Event | None = None, poll_s: float = 0.1) -> None:
         """Handle requests on this thread until `stop` is set."""
         stop = stop or threading.Event()
@@ -115,15 +154,19 @@ class SimServer:
 
     # ---- requests --------------------------------------------------------------------------
 
+    def _payload_bytes(self, payload: zenoh.ZBytes | None) -> bytes:
+        """A request's payload as bytes (b"" when there is none), refused with code "size" above the cap
+        before it is copied."""
+        size = len(payload) if payload is not None else 0
+        if size > self.request_limits.max_message_bytes:
+            raise ProtocolError(f"payload of {size} bytes exceeds the cap of {self.request_limits.max_message_bytes}",
+                                code="size")
+        return payload.to_bytes() if payload is not None else b""
+
     def handle(self, kind: str, key: str, query: zenoh.Query) -> None:
         self.requests += 1
         try:
-            payload = query.payload
-            size = len(payload) if payload is not None else 0
-            if size > self.request_limits.max_message_bytes:
-                raise ProtocolError(f"payload of {size} bytes exceeds the cap of "
-                                    f"{self.request_limits.max_message_bytes}", code="size")
-            data = payload.to_bytes() if payload is not None else b""
+            data = self._payload_bytes(query.payload)
             if kind == "info":
                 if data:
                     InfoRequest.from_wire(unpack(data, limits=self.request_limits))
@@ -202,8 +245,13 @@ class SimServer:
         except Exception:
             log.exception("episode frame not published")
 
+    def watched_envs(self, selected: int) -> np.ndarray:
+        """The first `watched_envs` envs, and the selected one after them when it is not among them."""
+        return self.watched if selected < self.watched.size else np.append(self.watched, selected)
+
     def episode_frame(self) -> dict:
-        frame = dict(self.env.episode_frame(self.watched, 0))
+        selected = self.selected  # one read: a select arriving meanwhile applies to the next frame
+        frame = dict(self.env.episode_frame(self.watched_envs(selected), selected))
         if self.depth is not None and frame.get("depth") is not None:
             frame["depth"] = normalized_depth_to_mm(frame["depth"], self.depth.near_m, self.depth.far_m)
         steps = self.next_step or 0

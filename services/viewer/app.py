@@ -40,7 +40,7 @@ from prior_common.env.observations import height_scan_points
 from prior_common.env.scene import crop_fovy_deg
 from prior_common.protocol import keys
 from prior_common.protocol.codec import ProtocolError, decode_arrays, depth_from_mm, pack, unpack
-from prior_common.protocol.messages import EpisodeFrame
+from prior_common.protocol.messages import EpisodeFrame, SelectRequest
 from prior_common.robot import z1
 
 from . import geometry as G
@@ -52,13 +52,11 @@ warnings.filterwarnings("ignore", message=r"Queued a SetCamera\w+ on a closed co
 NO_SERVER = "(no sim server)"
 CAMERA_MODES = ("Follow", "Free", "Overview")
 SWITCH_AFTER_S = 15.0  # a watched server gone this long while others live: switch to a live one
+SELECT_RETRY_S = 2.0  # a select the stream does not show after this long is sent again ...
+SELECT_TRIES = 3  # ... this many times at most (two viewers that want different envs do not fight forever)
 SELECTED_COLOR = (255, 140, 30)
+VELOCITY_SERIES = ("vx cmd", "vx true", "vx est", "vy cmd", "vy true", "vy est")  # the selected robot's plot
 ROBOT_TINT = (235, 238, 244)
-
-
-def sim_select_key(server_id: str) -> str:
-    """Where the viewer asks a sim server to stream depth and height scan of another env."""
-    return f"{keys.sim_liveliness(server_id)}/select"
 
 
 def _colormap(name: str) -> np.ndarray:
@@ -201,7 +199,9 @@ class ViewerApp:
         self._frame: EpisodeFrame | None = None
         self._env_ids: list[int] = []
         self._selected_env: int | None = None  # the env the user picked (None: the server's choice)
-        self._requested_select: tuple[str, int] | None = None
+        self._requested_select: tuple[str, int, int] | None = None  # (server, env, info generation) asked for
+        self._select_sent_at = 0.0
+        self._select_tries = 0
         self._membership_seq = -1
         self._status_seq = 0
         self._status: dict = {}
@@ -292,6 +292,7 @@ class ViewerApp:
                 "watching": self.hub.watching,
                 "terrain_tiles": sum(n.startswith("/terrain/tiles/") for n in self._nodes),
                 "selected_env": self._current_env(), "status": dict(self._status),
+                "streamed_env": int(self._frame.selected) if self._frame is not None else None,
                 "servers": self.hub.servers()[1], "errors": dict(self.hub.errors),
             }
 
@@ -330,7 +331,7 @@ class ViewerApp:
                                         format="png")
             self.g_vel_md = gui.add_markdown("velocity")
             self.g_phase = gui.add_progress_bar(0.0, color="teal")
-            self.g_vel_plot = self._uplot(["vx cmd", "vx true", "vx est", "vy cmd", "vy true"], "base velocity (m/s)",
+            self.g_vel_plot = self._uplot(list(VELOCITY_SERIES), "base velocity (m/s)",
                                           dashes={"vx cmd", "vy cmd"}, height=170)
             self.g_phase_plot = self._uplot(["phase"], "reference gait phase φ", height=110)
         # a second panel, docked left: training status and the reward plots
@@ -508,16 +509,29 @@ class ViewerApp:
         env = self._current_env()
         if env is not None and self.g_env.value != str(env) and self._selected_env is None:
             self.g_env.value = str(env)
-        # ask the server to stream depth / height scan of the env the user picked
-        if (self._selected_env is not None and self._selected_env != int(frame.selected)
-                and self._requested_select != (self._server_id, self._selected_env)):
-            self._requested_select = (self._server_id, self._selected_env)
-            try:
-                self.session.put(sim_select_key(self._server_id), pack({"type": "select",
-                                                                        "selected": int(self._selected_env)}),
-                                 congestion_control=zenoh.CongestionControl.DROP)
-            except Exception as err:  # noqa: BLE001
-                self.hub.errors["select"] = str(err)
+        self._request_select(frame)
+
+    def _request_select(self, frame: EpisodeFrame) -> None:
+        """Ask the server to stream depth / height scan of the env the user picked: once per (server, env,
+        server incarnation: a restarted server streams env 0 again), and again while the stream does not
+        show it after SELECT_RETRY_S (a dropped put), SELECT_TRIES times at most."""
+        want = self._selected_env
+        if want is None or want == int(frame.selected) or self._server_id is None:
+            return
+        info = self.hub.info(self._server_id)
+        key = (self._server_id, want, info.generation if info is not None else 0)
+        now = time.monotonic()
+        if key != self._requested_select:
+            self._requested_select, self._select_tries = key, 0
+        elif self._select_tries >= SELECT_TRIES or now - self._select_sent_at < SELECT_RETRY_S:
+            return
+        self._select_sent_at = now
+        self._select_tries += 1
+        try:
+            self.session.put(keys.sim_select(self._server_id), pack(SelectRequest(want).to_wire()),
+                             congestion_control=zenoh.CongestionControl.DROP)
+        except Exception as err:  # noqa: BLE001
+            self.hub.errors["select"] = str(err)
 
     # ---- terrain ----------------------------------------------------------------------------------
 
@@ -750,6 +764,8 @@ class ViewerApp:
         est = self._estimated_velocity(env)
         if est is not None:
             values["vx est"] = float(est[0])
+            if est.size > 1:
+                values["vy est"] = float(est[1])
         if frame.phase is not None:
             values["phase"] = float(frame.phase[sel])
         self.hist_motion.add(t, values)
@@ -881,7 +897,7 @@ class ViewerApp:
     def _update_plots(self, now: float) -> None:
         h = self.hist_motion
         if h.t:
-            self.g_vel_plot.data = h.arrays(["vx cmd", "vx true", "vx est", "vy cmd", "vy true"], now)
+            self.g_vel_plot.data = h.arrays(list(VELOCITY_SERIES), now)
             self.g_phase_plot.data = h.arrays(["phase"], now)
         names = sorted(self.hist_rewards.values)
         if names and self.hist_rewards.t:

@@ -95,6 +95,16 @@ def start_servers(endpoint: str, server_ids: list[str], *extra: str) -> list[Ser
     return servers
 
 
+def serving(router: LoopbackRouter, server_id: str, *extra: str):
+    """A sim server the router sees live, for a fixture to `yield from`; killed afterwards."""
+    proc = ServerProcess(router.endpoint, server_id, *extra)
+    try:
+        assert wait_until(lambda: server_id in live_ids(router.session)), f"{server_id} not live"
+        yield proc
+    finally:
+        proc.kill()
+
+
 def wait_until(predicate, timeout_s: float = 10.0, poll_s: float = 0.05) -> bool:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:

@@ -9,17 +9,10 @@ import pytest
 
 from prior_common.protocol import EpisodeFrame, ErrorReply, encode_array, pack, unpack
 from prior_common.protocol import keys
-from tests.sim_server.processes import LoopbackRouter, ServerProcess, SimClient, live_ids, wait_until
+from tests.sim_server.processes import SimClient, serving, wait_until
 
 SERVER_ID = "req-test"
 MAX_REQUEST = 64 * 1024
-
-
-@pytest.fixture(scope="module")
-def loopback():
-    r = LoopbackRouter()
-    yield r
-    r.close()
 
 
 @pytest.fixture(scope="module")
@@ -29,10 +22,7 @@ def router(loopback):
 
 @pytest.fixture(scope="module")
 def server(loopback):
-    proc = ServerProcess(loopback.endpoint, SERVER_ID, "--max-request-bytes", str(MAX_REQUEST))
-    assert wait_until(lambda: SERVER_ID in live_ids(loopback.session))
-    yield proc
-    proc.kill()
+    yield from serving(loopback, SERVER_ID, "--max-request-bytes", str(MAX_REQUEST))
 
 
 @pytest.fixture(scope="module")

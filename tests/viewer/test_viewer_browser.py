@@ -198,10 +198,27 @@ def test_browser_reconnect_sees_the_live_scene_and_idle_viewer_unsubscribes(chro
         page.close()
 
 
+def test_picking_an_env_makes_the_server_stream_it(chromium, viewer, sim):
+    page = open_page(chromium, viewer)
+    try:
+        wait_for_scene(page, viewer)
+        assert viewer.snapshot()["streamed_env"] == 0
+        viewer.g_env.value = "1"  # as the browser's dropdown does
+        wait_for(lambda: viewer.snapshot()["streamed_env"] == 1, 20, what="the server to stream env 1")
+        wait_for(lambda: "env 1" in viewer.g_depth.label and "**env 1**" in viewer.g_vel_md.content, 20,
+                 what="the panels to show env 1")
+        assert "server streams env" not in viewer.g_vel_md.content
+        assert viewer.snapshot()["selected_env"] == 1
+    finally:
+        page.close()
+
+
 def test_viewer_survives_a_sim_server_restart(chromium, viewer, sim):
     page = open_page(chromium, viewer)
     try:
         wait_for_scene(page, viewer)
+        viewer.g_env.value = "1"  # picked before the restart (a no-op after the previous test)
+        wait_for(lambda: viewer.snapshot()["streamed_env"] == 1, 20, what="the server to stream env 1")
         generation = viewer.snapshot()["info_generation"]
         sim.stop()
         wait_for(lambda: SERVER_ID not in viewer.hub.servers()[2], 20, what="the server's liveliness to go")
@@ -210,6 +227,8 @@ def test_viewer_survives_a_sim_server_restart(chromium, viewer, sim):
                  what=f"a fresh info fetch after the restart ({viewer.snapshot()})")
         rendered = viewer.snapshot()["frames_rendered"]
         wait_for(lambda: viewer.snapshot()["frames_rendered"] > rendered + 5, 30, what="frames of the new server")
+        # the restarted server streams env 0 again; the viewer asks it for the picked env 1 once more
+        wait_for(lambda: viewer.snapshot()["streamed_env"] == 1, 20, what="env 1 streamed again")
         snap = viewer.snapshot()
         assert snap["server_id"] == SERVER_ID and snap["robots"] == 2 and snap["terrain_tiles"] > 0
         assert "viewer" not in snap["errors"], snap["errors"]

@@ -19,7 +19,7 @@ from prior_common.config.schema import PriorConfig
 from prior_common.env.locomotion_env import LocomotionEnv
 from prior_common.protocol import keys
 from prior_common.protocol.codec import normalized_depth_to_mm, pack, unpack
-from prior_common.protocol.messages import DepthRange, EpisodeFrame, InfoReply, wire_observation_spec
+from prior_common.protocol.messages import DepthRange, EpisodeFrame, InfoReply, SelectRequest, wire_observation_spec
 from prior_common.protocol.session import open_session
 
 
@@ -44,7 +44,7 @@ class EnvStreamer:
         self.session = open_session("client", connect=self.connect)
         s = self.session
         self._info_q = s.declare_queryable(keys.sim_info(self.server_id), self._on_info)
-        self._select_sub = s.declare_subscriber(f"{keys.sim_liveliness(self.server_id)}/select", self._on_select)
+        self._select_sub = s.declare_subscriber(keys.sim_select(self.server_id), self._on_select)
         self._pub = s.declare_publisher(keys.episodes(self.server_id), congestion_control=zenoh.CongestionControl.DROP,
                                         priority=zenoh.Priority.DATA_LOW)
         self._token = s.liveliness().declare_token(keys.sim_liveliness(self.server_id))
@@ -54,11 +54,9 @@ class EnvStreamer:
 
     def _on_select(self, sample: zenoh.Sample) -> None:
         try:
-            m = unpack(sample.payload.to_bytes())
-            k = int(m["selected"])
-            if 0 <= k < self.env.num_envs:
-                self.selected = k
-        except Exception:  # noqa: BLE001
+            self.selected = SelectRequest.from_wire(unpack(sample.payload.to_bytes()),
+                                                    num_envs=self.env.num_envs).selected
+        except Exception:  # noqa: BLE001 - a bad select is ignored, as the sim server does
             pass
 
     def _on_info(self, query: zenoh.Query) -> None:
