@@ -4,6 +4,7 @@ exit code is the learner's (0 after --iterations)."""
 
 from __future__ import annotations
 
+import argparse
 import os
 import signal
 import subprocess
@@ -11,6 +12,7 @@ import sys
 import time
 
 from prior_cli.common import add_preset_args
+from services.learner.policies import DEFAULT_POLICY
 
 
 def register(sub) -> None:
@@ -27,8 +29,12 @@ def register(sub) -> None:
     p.add_argument("--resume", action="store_true")
     p.add_argument("--checkpoint", default=None,
                    help="initial weights (a path or a shipped policy name; default: the shipped policy of --preset)")
+    p.add_argument("--play", action="store_true",
+                   help="no training: the learner steps the sim servers with the policy (--checkpoint or the shipped "
+                        "one) so the viewer shows it walking")
+    p.add_argument("--play-seconds", type=float, default=None, help=argparse.SUPPRESS)
     p.add_argument("--zenoh-config", default=None, help="a Zenoh json5 file (auth, TLS) passed to every process")
-    add_preset_args(p)
+    add_preset_args(p, default=DEFAULT_POLICY)  # the shipped policy: training starts from a walking Z1
     p.set_defaults(func=cmd_up)
 
 
@@ -46,13 +52,17 @@ def plan(args) -> list[tuple[str, list[str]]]:
     zcfg = ["--zenoh-config", args.zenoh_config] if args.zenoh_config else []
     learner = ["learner", "--listen", args.listen, "--out", args.out, "--min-servers", str(args.workers), *shared,
                *zcfg]
-    if args.iterations is not None:
+    if args.play:
+        learner.append("--play")
+        if args.play_seconds is not None:
+            learner += ["--play-seconds", str(args.play_seconds)]
+    elif args.iterations is not None:
         learner += ["--iterations", str(args.iterations)]
     if args.resume:
         learner.append("--resume")
     checkpoint = args.checkpoint
-    if checkpoint is None and not args.resume:  # start from the shipped policy of this preset, if there is one
-        from services.learner.shipped import shipped_policies
+    if checkpoint is None and not args.resume and not args.play:  # start from the shipped policy of this preset, if there is one
+        from services.learner.policies import shipped_policies
 
         if args.preset in shipped_policies():
             checkpoint = args.preset

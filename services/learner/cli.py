@@ -29,6 +29,10 @@ def register(subparsers) -> None:
                    help="continue from <out>/checkpoints/latest.pt, same iteration count")
     p.add_argument("--checkpoint", default=None,
                    help="initial weights: a checkpoint, run folder or shipped policy name")
+    p.add_argument("--play", action="store_true",
+                   help="no training: step the sim servers with the policy's mean action (--checkpoint, default "
+                        "the shipped policy of --preset, else the default shipped policy) for a viewer to show")
+    p.add_argument("--play-seconds", type=float, default=None, help="with --play: stop after this long")
     p.add_argument("--precision", choices=("fp32", "bf16"), default=None, help="override learner.precision")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default=None, help="override learner.device")
     add_preset_args(p)
@@ -91,12 +95,22 @@ def cmd_learner(args: argparse.Namespace) -> int:
                   f"{runner.load(out / 'checkpoints' / LATEST)}", flush=True)
         elif args.resume:
             print(f"[learner] --resume: no checkpoint in {out}/checkpoints, starting at iteration 0", flush=True)
-        elif args.checkpoint:
-            from services.learner.shipped import resolve_checkpoint
+        elif args.checkpoint or args.play:
+            from services.learner.shipped import DEFAULT_POLICY, resolve_checkpoint, shipped_policies
 
-            ckpt = load_checkpoint(resolve_checkpoint(args.checkpoint), map_location=runner.device)
+            name = args.checkpoint or (cfg.name if cfg.name in shipped_policies() else DEFAULT_POLICY)
+            ckpt = load_checkpoint(resolve_checkpoint(name), map_location=runner.device)
+            from services.learner.obs_layout import ObsDims
+
+            if "obs_dims" in ckpt and ObsDims.from_json(ckpt["obs_dims"]) != runner.dims:
+                raise SystemExit(f"[learner] {name} was trained on observations {ckpt['obs_dims']}, the sim servers "
+                                 f"give {runner.dims.to_json()}: run them with that policy's preset")
             runner.alg.load(ckpt, {"actor": True, "critic": True}, strict=True)
-            print(f"[learner] initial weights from {args.checkpoint}", flush=True)
+            runner.iteration = int(ckpt.get("iteration", 0)) if args.play else runner.iteration
+            print(f"[learner] {'playing' if args.play else 'initial weights from'} {name}", flush=True)
+        if args.play:
+            runner.play(args.play_seconds)
+            return 0
         total = args.iterations if args.iterations is not None else cfg.learner.max_iterations
         runner.learn(max(0, total - runner.iteration))
     finally:

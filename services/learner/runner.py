@@ -11,7 +11,9 @@ Per iteration:
 
 `on_estimates(env_ids, height_scan_hat)` is called during collection (at most every
 `estimates_interval_s`) with numpy arrays: env_ids (n,) int64, height_scan_hat (n, 187) float32,
-for the envs in `estimate_env_ids` (learner-side indices, settable at any time).
+for the envs in `estimate_env_ids` (learner-side indices, settable at any time). An on_estimates
+with an `env_ids()` method (services/learner/status_publisher.py: EstimatesPublisher) picks the envs
+itself at every call and gets `(env_ids, height_scan_hat or None, velocity_hat (n, 3) float32)`.
 """
 
 from __future__ import annotations
@@ -148,6 +150,51 @@ class LearnerRunner:
         self._obs = obs
         if self._writer is not None:
             self._writer.flush()
+
+    def play(self, seconds: float | None = None, report_every_s: float = 5.0) -> dict[str, Any]:
+        """Step the env with the policy's mean action, without learning, for `seconds` (None: until
+        interrupted). Estimates and status are published as in training, so a viewer shows the policy
+        live; the status's iteration stays at the loaded checkpoint's. Returns the last report."""
+        self.alg.policy.actor.eval()
+        deadline = None if seconds is None else time.monotonic() + seconds
+        obs, env_log, steps = self._obs, RolloutLog(), 0
+        start = last = time.perf_counter()
+        stats: dict[str, Any] = {}
+        while deadline is None or time.monotonic() < deadline:
+            if self._sync_membership():
+                obs = self._reset_env()
+            with torch.no_grad():
+                actions = self.policy.act(obs)
+                obs, rewards, dones, extras = self.env.step(actions.to(getattr(self.env, "device", "cpu")))
+                obs = as_tensordict(obs)
+                self.policy.mark_done(dones)
+            self._track_episodes(rewards, dones)
+            env_log.add(extras.get("log"))
+            self._publish_estimates()
+            steps += 1
+            now = time.perf_counter()
+            if now - last >= report_every_s or (deadline is not None and time.monotonic() >= deadline):
+                env_means = env_log.means()
+                stats = {
+                    "mode": "play", "iteration": self.iteration, "num_envs": self.num_envs,
+                    "steps_per_s": steps * self.num_envs / max(now - last, 1e-9),
+                    "mean_reward": float(np.mean(self._episode_returns)) if self._episode_returns else float("nan"),
+                    "mean_episode_length": (float(np.mean(self._episode_lengths)) if self._episode_lengths
+                                            else float("nan")),
+                    "terrain_level": env_means.get("terrain/level", float("nan")),
+                    "terrain_levels": {k.removeprefix("terrain/level/"): v for k, v in env_means.items()
+                                       if k.startswith("terrain/level/")},
+                    "episodes": len(self._episode_lengths), "seconds": now - start, "env_log": env_means,
+                }
+                if self.print_progress:
+                    print(f"[play] {now - start:7.1f} s | {self.num_envs} envs | {stats['steps_per_s']:7.0f} steps/s "
+                          f"| episode return {stats['mean_reward']:8.3f} | length {stats['mean_episode_length']:6.1f} "
+                          f"| terrain {stats['terrain_level']:5.2f}", flush=True)
+                if self.on_iteration is not None:
+                    self._call("on_iteration", self.on_iteration, stats)
+                env_log, steps, last = RolloutLog(), 0, now
+        self._obs = obs
+        return stats
 
     def save(self, path: str | Path | None = None) -> Path:
         """Atomic checkpoint; by default <out_dir>/checkpoints/model_<iteration>.pt and latest.pt."""
@@ -293,22 +340,33 @@ class LearnerRunner:
         if now - self._last_estimates_time < self.estimates_interval_s:
             return
         self._last_estimates_time = now
-        env_ids = [i for i in self.estimate_env_ids if 0 <= i < self.num_envs]
+        choose = getattr(self.on_estimates, "env_ids", None)
+        try:
+            wanted = choose() if callable(choose) else self.estimate_env_ids
+        except Exception as error:  # as a failing callback: reported once, training goes on
+            self._callback_failed("on_estimates.env_ids", error)
+            return
+        env_ids = [int(i) for i in wanted if 0 <= i < self.num_envs]
         if not env_ids:
             return
         height_scan_hat = self.policy.height_scan_estimate(env_ids)
-        if height_scan_hat is None:
-            return
-        self._call("on_estimates", self.on_estimates, np.asarray(env_ids, dtype=np.int64),
-                   height_scan_hat.float().cpu().numpy().astype(np.float32))
+        m_hat = None if height_scan_hat is None else height_scan_hat.float().cpu().numpy().astype(np.float32)
+        if callable(choose):
+            v_hat = self.policy.velocity_estimate(env_ids).float().cpu().numpy().astype(np.float32)
+            self._call("on_estimates", self.on_estimates, np.asarray(env_ids, dtype=np.int64), m_hat, v_hat)
+        elif m_hat is not None:
+            self._call("on_estimates", self.on_estimates, np.asarray(env_ids, dtype=np.int64), m_hat)
 
     def _call(self, name: str, callback: Callable, *args: Any) -> None:
         try:
             callback(*args)
         except Exception as error:  # a publishing failure must not stop training
-            if name not in self._callback_errors:
-                self._callback_errors.add(name)
-                print(f"[learner] {name} callback failed (reported once): {error!r}", file=sys.stderr, flush=True)
+            self._callback_failed(name, error)
+
+    def _callback_failed(self, name: str, error: Exception) -> None:
+        if name not in self._callback_errors:
+            self._callback_errors.add(name)
+            print(f"[learner] {name} callback failed (reported once): {error!r}", file=sys.stderr, flush=True)
 
     def _report(self, stats: dict[str, Any]) -> None:
         losses = stats["losses"]

@@ -11,12 +11,7 @@ from prior_common.robot import constants as C
 
 from .checkpoint import actor_from_checkpoint, find_checkpoint, load_checkpoint
 
-POLICY_DIR = Path(__file__).parent / "policies"
-DEFAULT_POLICY = "flat-blind"
-
-
-def shipped_policies() -> list[str]:
-    return sorted(p.stem for p in POLICY_DIR.glob("*.pt"))
+from .policies import DEFAULT_POLICY, POLICY_DIR, shipped_policies  # noqa: F401  (re-exported)
 
 
 def resolve_checkpoint(name_or_path: str | None) -> Path:

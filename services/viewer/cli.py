@@ -1,6 +1,7 @@
 """`prior viewer`: the live browser viewer, and the hooks `prior up` uses to run it.
 
     prior viewer --connect tcp/127.0.0.1:7447 --port 8080 [--zenoh-config FILE]
+    prior viewer [--play [NAME]]     # nothing running: plays a shipped policy (default flat-blind) locally
 
 In-process:   app = start_viewer(connect="tcp/...", port=8080)   ...   app.stop()
 Subprocess:   proc = spawn_viewer("tcp/...", port=8080)          ...   proc.terminate()
@@ -39,6 +40,10 @@ def add_viewer_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--always-subscribe", action="store_true",
                    help="keep the episode subscription while no browser is connected (default: drop it)")
     p.add_argument("--shadows", action="store_true", help="let the default lights cast shadows (costs the browser)")
+    p.add_argument("--play", nargs="?", const="", default=None, metavar="POLICY",
+                   help="watch a shipped policy walk instead of a running system: starts a local sim server and "
+                        "the policy (prior up --play). The default without --connect when no router answers on "
+                        "the default endpoint")
     p.add_argument("--nice", type=int, default=10,
                    help="lower the viewer's CPU priority by this much, so training wins the CPU (default 10; 0: off)")
 
@@ -51,7 +56,46 @@ def register(subparsers) -> None:
     p.set_defaults(func=cmd_viewer)
 
 
+def _router_answers(endpoint: str, timeout_s: float = 1.0) -> bool:
+    """Whether something accepts TCP connections at a tcp/HOST:PORT endpoint."""
+    import socket
+
+    host, _, port = endpoint.removeprefix("tcp/").rpartition(":")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            return True
+    except (OSError, ValueError):
+        return False
+
+
+def play_command(policy: str, port: int) -> list[str]:
+    """`prior up --play` of a shipped policy (its name is its preset) on a free loopback port, one sim server."""
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        free = sock.getsockname()[1]
+    return [sys.executable, "-m", "prior_cli", "up", "--play", "--preset", policy, "--checkpoint", policy,
+            "--workers", "1", "--envs", "16", "--listen", f"tcp/127.0.0.1:{free}", "--viewer-port", str(port)]
+
+
 def cmd_viewer(args: argparse.Namespace) -> int:
+    from prior_common.protocol.session import DEFAULT_ENDPOINT, ENV_CONNECT
+
+    play = args.play
+    if play is None and args.connect is None and not os.environ.get(ENV_CONNECT) and not _router_answers(DEFAULT_ENDPOINT):
+        print(f"[viewer] nothing answers at {DEFAULT_ENDPOINT}: playing the shipped policy instead "
+              "(pass --connect ENDPOINT to watch a running system)", flush=True)
+        play = ""
+    if play is not None:
+        from services.learner.policies import DEFAULT_POLICY, shipped_policies
+
+        policy = play or DEFAULT_POLICY
+        if policy not in shipped_policies():
+            print(f"[viewer] --play {policy}: no such shipped policy (shipped: {', '.join(shipped_policies())})",
+                  file=sys.stderr)
+            return 2
+        return subprocess.call(play_command(policy, args.port))
     if args.nice > 0 and hasattr(os, "nice"):  # the whole viewer process, Zenoh and viser threads included
         try:
             os.nice(args.nice)

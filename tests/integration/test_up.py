@@ -18,23 +18,29 @@ UP = [sys.executable, "-m", "prior_cli", "up", "--workers", "2", "--envs", "4", 
       "cpu-small", "--set", "sensors.depth.enabled=false", "--set", "learner.use_depth=false"]
 
 
-def test_up_trains_k_iterations_publishes_status_and_exits_0(tmp_path):
-    endpoint = free_endpoint()
-    proc = subprocess.Popen([*UP, "--iterations", "2", "--out", str(tmp_path / "run"), "--listen", endpoint],
-                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+def run_watching_status(proc: subprocess.Popen, endpoint: str, timeout_s: float) -> tuple[str, list[dict]]:
+    """Wait for `prior up`'s embedded router, collect prior/learner/status until the process exits."""
     statuses: list[dict] = []
     session = None
-    deadline = time.time() + 30
-    while session is None and time.time() < deadline:  # the learner's router comes up first
+    deadline = time.time() + 90
+    while session is None and time.time() < deadline and proc.poll() is None:  # the router comes up first
         try:
             session = open_session("client", connect=endpoint, connect_timeout_s=1.0)
         except zenoh.ZError:
             time.sleep(0.5)
     assert session is not None, "could not reach the learner's embedded router"
     sub = session.declare_subscriber(keys.LEARNER_STATUS, lambda s: statuses.append(unpack(s.payload.to_bytes())))
-    out, _ = proc.communicate(timeout=240)
+    out, _ = proc.communicate(timeout=timeout_s)
     sub.undeclare()
     session.close()
+    return out, statuses
+
+
+def test_up_trains_k_iterations_publishes_status_and_exits_0(tmp_path):
+    endpoint = free_endpoint()
+    proc = subprocess.Popen([*UP, "--iterations", "2", "--out", str(tmp_path / "run"), "--listen", endpoint],
+                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    out, statuses = run_watching_status(proc, endpoint, timeout_s=240)
     assert proc.returncode == 0, out[-3000:]
     assert "[learner] it      2/" in out
     assert (tmp_path / "run" / "checkpoints" / "latest.pt").is_file()
@@ -56,3 +62,23 @@ def test_ctrl_c_stops_every_process(tmp_path):
     assert proc.returncode in (130, 0, -signal.SIGINT), "".join(lines) + out
     children = subprocess.run(["pgrep", "-f", str(tmp_path)], capture_output=True, text=True).stdout.split()
     assert children == [], f"processes left behind: {children}"
+
+
+def test_up_play_walks_the_shipped_policy_without_training(tmp_path):
+    """`prior up --play` (what `prior viewer` runs when nothing is running): the default preset's shipped policy
+    steps the sim server, status is published at the policy's own iteration, and nothing is trained or saved."""
+    import json
+
+    from services.learner.policies import DEFAULT_POLICY, POLICY_DIR
+
+    record = json.loads((POLICY_DIR / f"{DEFAULT_POLICY}.json").read_text())
+    endpoint = free_endpoint()
+    proc = subprocess.Popen([sys.executable, "-m", "prior_cli", "up", "--play", "--play-seconds", "20", "--no-viewer",
+                             "--workers", "1", "--envs", "4", "--out", str(tmp_path / "run"), "--listen", endpoint],
+                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    out, statuses = run_watching_status(proc, endpoint, timeout_s=180)
+    assert proc.returncode == 0, out[-3000:]
+    assert f"[learner] playing {DEFAULT_POLICY}" in out and "[play]" in out
+    assert "[learner] it " not in out  # no PPO iteration ran
+    assert not (tmp_path / "run" / "checkpoints").exists()
+    assert statuses and statuses[-1]["iteration"] == record["iteration"] and statuses[-1]["steps_per_s"] > 0
