@@ -1,7 +1,8 @@
 """What a viewer costs the training: sim-server step throughput without a viewer, with an idle
 viewer (no browser), and with a viewer that a browser watches.
 
-    python -m services.viewer.bench [--envs 64] [--seconds 15] [--repeats 2] [--chromium]
+    prior bench viewer [--envs 64] [--seconds 15] [--repeats 2] [--preset P] [--chromium] [--json]
+    python -m services.viewer.bench [the same options] [--json FILE]
 
 Processes, all real: a Zenoh router (in this process), `python -m services.sim_server`, this process
 stepping it as fast as it answers (the learner's role, zero actions), and `python -m services.viewer`.
@@ -12,7 +13,9 @@ on the user's machine). --chromium adds a phase with a local headless Chromium (
 then competes with the sim server for this machine's CPU: a worst case, not the deployment).
 
 Phases alternate (none, idle, watched, none, ...) so drift in the machine's load shows up; the
-report gives steps/s per phase and the watched/none ratio. `run_bench(...)` returns the numbers.
+report gives steps/s per phase and the watched/none ratio. `run_bench(...)` returns the numbers;
+`prior bench viewer` prints them as one JSON object on stdout (progress lines on stderr, none with
+--json).
 """
 
 from __future__ import annotations
@@ -20,7 +23,9 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import math
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -38,6 +43,32 @@ def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def _chromium_path() -> str:
+    return os.environ.get("PRIOR_CHROMIUM") or shutil.which("chromium") or "chromium"
+
+
+def _wait_for_viewer(proc: subprocess.Popen, timeout_s: float = 60.0) -> None:
+    """Until the viewer prints its URL (it serves from then on); then keep draining its output."""
+    deadline = time.monotonic() + timeout_s
+    for line in proc.stdout:
+        if line.startswith("[viewer] http") or time.monotonic() > deadline:
+            break
+    if proc.poll() is not None:
+        raise RuntimeError(f"the viewer exited with {proc.returncode}")
+    threading.Thread(target=lambda: [None for _ in proc.stdout], daemon=True).start()
+
+
+def _json_safe(x: Any) -> Any:
+    """NaN and inf as null (JSON has neither)."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _json_safe(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_json_safe(v) for v in x]
+    return x
 
 
 def _cpu_seconds(pid: int) -> float:
@@ -154,14 +185,15 @@ def run_bench(envs: int = 64, seconds: float = 15.0, repeats: int = 2, preset: s
 
         def log(msg: str) -> None:
             if verbose:
-                print(msg, flush=True)
+                print(msg, file=sys.stderr, flush=True)
 
         for r in range(repeats):
             results["none"].append(driver.run(seconds))
             log(f"[bench] {r}: no viewer        {results['none'][-1]:10.0f} env steps/s")
             viewer = spawn_viewer(endpoint, port, host="127.0.0.1", extra=["--max-fps", str(max_fps)],
-                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-            time.sleep(8.0)  # imports, model, first info
+                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            _wait_for_viewer(viewer)
+            time.sleep(2.0)  # its first info query and subscriptions settle
             cpu0 = _cpu_seconds(viewer.pid)
             results["idle"].append(driver.run(seconds))
             extra.setdefault("viewer_cpu_idle", []).append((_cpu_seconds(viewer.pid) - cpu0) / seconds)
@@ -187,7 +219,7 @@ def run_bench(envs: int = 64, seconds: float = 15.0, repeats: int = 2, preset: s
                 from playwright.sync_api import sync_playwright
 
                 with sync_playwright() as p:
-                    browser = p.chromium.launch(executable_path="/usr/bin/chromium", args=[
+                    browser = p.chromium.launch(executable_path=_chromium_path(), args=[
                         "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"])
                     page = browser.new_page(viewport={"width": 1280, "height": 800})
                     page.goto(f"http://127.0.0.1:{port}/")
@@ -211,22 +243,54 @@ def run_bench(envs: int = 64, seconds: float = 15.0, repeats: int = 2, preset: s
     summary = {k: float(np.mean(v)) for k, v in results.items() if v}
     summary["watched_over_none"] = summary["watched"] / summary["none"]
     summary["idle_over_none"] = summary["idle"] / summary["none"]
-    return {"envs": envs, "seconds_per_phase": seconds, "repeats": repeats, "preset": preset, "max_fps": max_fps,
-            "steps_per_s": results,
-            "mean": summary, **{k: float(np.mean(v)) for k, v in extra.items()}}
+    return _json_safe({"envs": envs, "seconds_per_phase": seconds, "repeats": repeats, "preset": preset,
+                       "max_fps": max_fps, "steps_per_s": results, "mean": summary,
+                       **{k: float(np.nanmean(v)) if np.isfinite(v).any() else math.nan for k, v in extra.items()}})
+
+
+def add_bench_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--envs", type=int, default=64, help="envs of the sim server (default 64)")
+    p.add_argument("--threads", type=int, default=1, help="MuJoCo threads of the sim server (default 1)")
+    p.add_argument("--seconds", type=float, default=15.0, help="stepping time per phase (default 15)")
+    p.add_argument("--repeats", type=int, default=2, help="rounds of the phases (default 2)")
+    p.add_argument("--preset", default="cpu-small", help="preset of the sim server (default cpu-small)")
+    p.add_argument("--chromium", action="store_true", help="also measure with a local headless Chromium")
+    p.add_argument("--max-fps", type=float, default=30.0, help="the viewer's scene rate (default 30)")
+
+
+def register_bench(bench_subparsers) -> None:
+    """`prior bench viewer ...` (prior_cli/bench.py calls this)."""
+    p = bench_subparsers.add_parser("viewer", help="sim-server steps/s without a viewer, with an idle one and a "
+                                                   "watched one (what a viewer costs the training)")
+    add_bench_arguments(p)
+    p.add_argument("--json", action="store_true", help="print the JSON object only (no progress lines)")
+    p.set_defaults(func=cmd_bench_viewer)
+
+
+def _run_from_args(args: argparse.Namespace, verbose: bool) -> dict[str, Any]:
+    return run_bench(args.envs, args.seconds, args.repeats, args.preset, args.threads, args.chromium, args.max_fps,
+                     verbose=verbose)
+
+
+def _summary_line(result: dict[str, Any]) -> str:
+    m = result["mean"]
+    return (f"[bench] none {m['none']:.0f}, idle {m['idle']:.0f} ({(m['idle_over_none'] - 1) * 100:+.1f} %), "
+            f"watched {m['watched']:.0f} ({(m['watched_over_none'] - 1) * 100:+.1f} %) env steps/s")
+
+
+def cmd_bench_viewer(args: argparse.Namespace) -> int:
+    result = _run_from_args(args, verbose=not args.json)
+    if not args.json:
+        print(_summary_line(result), file=sys.stderr, flush=True)
+    print(json.dumps(result), flush=True)
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m services.viewer.bench", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--envs", type=int, default=64)
-    p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--seconds", type=float, default=15.0, help="stepping time per phase")
-    p.add_argument("--repeats", type=int, default=2)
-    p.add_argument("--preset", default="cpu-small")
-    p.add_argument("--chromium", action="store_true", help="also measure with a local headless Chromium")
-    p.add_argument("--max-fps", type=float, default=30.0, help="the viewer's scene rate")
-    p.add_argument("--json", default=None, help="write the result here")
+    add_bench_arguments(p)
+    p.add_argument("--json", default=None, metavar="FILE", help="also write the result here")
     p.add_argument("--stub-client", type=int, default=None, metavar="PORT", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.stub_client is not None:  # the remote-browser stand-in process of a bench run
@@ -236,10 +300,9 @@ def main(argv: list[str] | None = None) -> int:
         stub.stop()
         print(json.dumps({"messages": stub.messages, "bytes": stub.bytes}), flush=True)
         return 0
-    result = run_bench(args.envs, args.seconds, args.repeats, args.preset, args.threads, args.chromium, args.max_fps)
-    m = result["mean"]
-    print(f"[bench] none {m['none']:.0f}, idle {m['idle']:.0f} ({(m['idle_over_none'] - 1) * 100:+.1f} %), "
-          f"watched {m['watched']:.0f} ({(m['watched_over_none'] - 1) * 100:+.1f} %) env steps/s", flush=True)
+    result = _run_from_args(args, verbose=True)
+    print(_summary_line(result), file=sys.stderr, flush=True)
+    print(json.dumps(result), flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2))
     return 0
