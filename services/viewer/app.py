@@ -768,6 +768,7 @@ class ViewerApp:
                 values["vy est"] = float(est[1])
         if frame.phase is not None:
             values["phase"] = float(frame.phase[sel])
+        self._yaw_rate(frame, sel)
         self.hist_motion.add(t, values)
         self.hist_rewards.add(t, dict(frame.reward_terms))
         if frame.episode_return is not None:
@@ -832,7 +833,7 @@ class ViewerApp:
         cmd = frame.command[sel] if frame.command is not None else None
         true = frame.base_lin_vel[sel] if frame.base_lin_vel is not None else None
         est = self._estimated_velocity(env)
-        yaw_rate = self._yaw_rate(frame, sel)
+        yaw_rate = self._yaw_rate_ema  # from every frame (see _record), not only those the panel shows
 
         def cell(a, i, fmt="{:+.2f}"):
             return fmt.format(float(a[i])) if a is not None and len(a) > i else "–"
@@ -854,8 +855,10 @@ class ViewerApp:
                                     f"{len(ids)} robots · φ = {phi_txt}")
 
     def _yaw_rate(self, frame: EpisodeFrame, sel: int) -> float | None:
-        """True yaw rate from successive base orientations (ωz is not streamed); None across a reset,
-        an env switch or a gap, where a difference means nothing."""
+        """True yaw rate from successive base orientations (ωz is not streamed), called on every
+        rendered frame: frames come ≤ 30 times a second, so successive ones are close in sim time even
+        when the sim runs many times faster than real time. None across a reset, an env switch or a
+        gap, where a difference means nothing."""
         q = np.asarray(frame.qpos[sel], float)
         env = int(frame.env_ids[sel])
         yaw = float(G.yaw_of_wxyz(q[3:7]))

@@ -194,3 +194,31 @@ def test_viewer_subprocess_serves_the_page_and_stops_on_sigterm(router):
     finally:
         proc.terminate()
         assert proc.wait(timeout=20) == 0
+
+
+def test_true_yaw_rate_comes_from_every_frame_of_a_sim_faster_than_real_time(router):
+    """ωz is not streamed: the viewer differentiates the base yaw over successive frames. Frames are
+    ≤ 30 Hz of wall time, so a sim at 2.4× real time moves 0.08 s between frames (the panel, at 4 Hz,
+    sees 0.6 s steps: too far apart to difference)."""
+    from prior_common.protocol.messages import EpisodeFrame
+    from services.viewer.app import ViewerApp
+
+    from .conftest import free_port
+
+    app = ViewerApp(open_session("client", connect=router), port=free_port(), host="127.0.0.1", close_session=True)
+    try:
+        nq = z1.build_model().nq
+        frame = None
+        for k in range(20):
+            t, yaw = 0.08 * k, 0.5 * 0.08 * k  # 0.5 rad/s about z, standing in place
+            qpos = np.zeros((2, nq), np.float32)
+            qpos[:, 2], qpos[:, 3], qpos[:, 6] = 0.7, np.cos(yaw / 2), np.sin(yaw / 2)
+            frame = EpisodeFrame("fast", step=4 * k, sim_time=t, env_ids=np.array([0, 1], np.int32), qpos=qpos,
+                                 command=np.zeros((2, 3), np.float32), base_lin_vel=np.zeros((2, 3), np.float32))
+            app._frame = frame
+            app._record(frame, time.monotonic())
+        app._update_panels(frame)
+        assert app._yaw_rate_ema == pytest.approx(0.5, abs=1e-3)
+        assert "| true | +0.00 | +0.00 | +0.50 |" in app.g_vel_md.content, app.g_vel_md.content
+    finally:
+        app.stop()
