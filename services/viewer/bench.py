@@ -60,6 +60,26 @@ def _wait_for_viewer(proc: subprocess.Popen, timeout_s: float = 60.0) -> None:
     threading.Thread(target=lambda: [None for _ in proc.stdout], daemon=True).start()
 
 
+def _wait_for_server(proc: subprocess.Popen, session, server_id: str, timeout_s: float = 60.0) -> None:
+    """Until the sim server printed READY and its liveliness token reached this session (then its
+    queryables have too: it declares them first); then keep draining its output."""
+    from prior_common.protocol import keys
+
+    output = []
+    for line in proc.stdout:
+        output.append(line)
+        if line.startswith("READY"):
+            break
+    else:
+        raise RuntimeError(f"the sim server exited with {proc.wait()}:\n{''.join(output[-30:])}")
+    threading.Thread(target=lambda: [None for _ in proc.stdout], daemon=True).start()
+    deadline = time.monotonic() + timeout_s
+    while not any(r.ok is not None for r in session.liveliness().get(keys.sim_liveliness(server_id), timeout=2.0)):
+        if time.monotonic() > deadline or proc.poll() is not None:
+            raise RuntimeError(f"the sim server {server_id} did not become live")
+        time.sleep(0.1)
+
+
 def _json_safe(x: Any) -> Any:
     """NaN and inf as null (JSON has neither)."""
     if isinstance(x, float) and not math.isfinite(x):
@@ -175,10 +195,7 @@ def run_bench(envs: int = 64, seconds: float = 15.0, repeats: int = 2, preset: s
         results["chromium"] = []
     extra: dict[str, Any] = {}
     try:
-        for line in server.stdout:  # wait for READY
-            if line.startswith("READY"):
-                break
-        threading.Thread(target=lambda: [None for _ in server.stdout], daemon=True).start()
+        _wait_for_server(server, session, "bench")
         driver = _Driver(session, "bench")
         driver.run(2.0)  # warm up
         port = _free_port()
