@@ -55,17 +55,6 @@ def learner_config_from_args(args: argparse.Namespace):
     return cfg
 
 
-def publishers(session, env):
-    """(on_iteration, on_estimates) callbacks that publish prior/learner/status and
-    prior/learner/estimates/<server_id>. Publishing is the protocol layer's part: until it
-    provides services.learner.status_publisher.make_publishers(session, env), nothing is published."""
-    try:
-        from services.learner.status_publisher import make_publishers  # type: ignore[import-not-found]
-    except ModuleNotFoundError:
-        return None, None
-    return make_publishers(session, env)
-
-
 def cmd_learner(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -73,6 +62,7 @@ def cmd_learner(args: argparse.Namespace) -> int:
     from services.learner.remote_env import RemoteVecEnv
     from services.learner.router import open_router
     from services.learner.runner import LearnerRunner
+    from services.learner.status_publisher import make_publishers
 
     cfg = learner_config_from_args(args)
     out = Path(args.out or f"runs/{cfg.name}")
@@ -84,11 +74,10 @@ def cmd_learner(args: argparse.Namespace) -> int:
         session = open_router(args.listen, config_file=args.zenoh_config)
     env = RemoteVecEnv(session, min_servers=args.min_servers, wait_for_servers_s=args.wait_servers)
     env.sync_membership()
-    on_iteration, on_estimates = publishers(session, env)
-    first_env_of_each_server = [m.start for m in getattr(env, "members", [])] or [0]
+    # status on prior/learner/status; estimates for the env each sim server streams (it follows select messages)
+    on_iteration, on_estimates = make_publishers(session, env)
     runner = LearnerRunner(env, cfg.learner, out_dir=out, config_json=cfg.model_dump_json(),
-                           on_iteration=on_iteration, on_estimates=on_estimates,
-                           estimate_env_ids=first_env_of_each_server)
+                           on_iteration=on_iteration, on_estimates=on_estimates)
     try:
         if args.resume and (out / "checkpoints" / LATEST).exists():
             print(f"[learner] resuming from {out / 'checkpoints' / LATEST} at iteration "

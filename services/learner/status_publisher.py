@@ -109,7 +109,7 @@ def make_publishers(session, env):
     def on_iteration(stats: dict) -> None:
         losses = stats.get("losses", {})
         message = {
-            "type": "learner_status", "iteration": int(stats["iteration"]), "num_envs": int(stats["num_envs"]),
+            "type": "learner_status", "mode": str(stats.get("mode", "train")), "iteration": int(stats["iteration"]), "num_envs": int(stats["num_envs"]),
             "steps_per_s": float(stats["steps_per_s"]), "mean_reward": float(stats.get("mean_reward") or 0.0),
             "mean_episode_length": float(stats.get("mean_episode_length") or 0.0),
             "terrain_level": float(stats.get("terrain_level") or 0.0),

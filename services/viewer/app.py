@@ -971,7 +971,8 @@ class ViewerApp:
 
         servers_txt = ", ".join(server_txt(x) for x in servers) if isinstance(servers, list) else "–"
         lines = ["| | |", "|---|---|",
-                 f"| iteration | {num('iteration', '{:.0f}')} |",
+                 f"| iteration | {num('iteration', '{:.0f}')}"
+                 f"{' (playing, not training)' if s.get('mode') == 'play' else ''} |",
                  f"| steps/s | {num('steps_per_s', '{:,.0f}')} |",
                  f"| mean reward | {num('mean_reward', '{:.3f}')} |",
                  f"| mean episode length | {num('mean_episode_length', '{:.1f}')} |",

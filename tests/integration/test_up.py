@@ -44,7 +44,7 @@ def test_up_trains_k_iterations_publishes_status_and_exits_0(tmp_path):
     assert proc.returncode == 0, out[-3000:]
     assert "[learner] it      2/" in out
     assert (tmp_path / "run" / "checkpoints" / "latest.pt").is_file()
-    assert statuses and statuses[-1]["iteration"] == 2
+    assert statuses and statuses[-1]["iteration"] == 2 and statuses[-1]["mode"] == "train"
     assert {s["id"] for s in statuses[-1]["servers"]} == {"sim0", "sim1"}
 
 
@@ -82,3 +82,4 @@ def test_up_play_walks_the_shipped_policy_without_training(tmp_path):
     assert "[learner] it " not in out  # no PPO iteration ran
     assert not (tmp_path / "run" / "checkpoints").exists()
     assert statuses and statuses[-1]["iteration"] == record["iteration"] and statuses[-1]["steps_per_s"] > 0
+    assert statuses[-1]["mode"] == "play"
