@@ -42,13 +42,36 @@ def _prior(*args: str) -> list[str]:
     return [sys.executable, "-m", "prior_cli", *args]
 
 
+def play_config(args) -> str:
+    """For --play: the policy's own training config, written to <out>/play-config.json, so the sim servers
+    and the actor are exactly those it was trained with (whatever the preset says today)."""
+    import json
+    from pathlib import Path
+
+    from services.learner.policies import DEFAULT_POLICY, shipped_policies
+    from services.learner.shipped import load_policy
+
+    name = args.checkpoint or (args.preset if args.preset in shipped_policies() else DEFAULT_POLICY)
+    policy = load_policy(name)
+    if not policy.config:
+        raise SystemExit(f"prior up --play: {name} carries no config; pass --preset and --checkpoint of a newer run")
+    path = Path(args.out) / "play-config.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(policy.config))
+    args.checkpoint = args.checkpoint or name
+    return str(path)
+
+
 def plan(args) -> list[tuple[str, list[str]]]:
     """The processes `prior up` starts, in order: (name, argv)."""
     from prior_cli.common import load_config
 
-    cfg = load_config(args)
+    if args.play and args.iterations is not None:
+        raise SystemExit("prior up: --iterations means PPO iterations; --play does not train (use --play-seconds)")
+    preset = play_config(args) if args.play else args.preset
+    cfg = load_config(argparse.Namespace(preset=preset, overrides=args.overrides))
     envs = args.envs or max(1, cfg.env.num_envs // max(args.workers, 1))
-    shared = ["--preset", args.preset] + [x for o in args.overrides for x in ("--set", o)]
+    shared = ["--preset", preset] + [x for o in args.overrides for x in ("--set", o)]
     zcfg = ["--zenoh-config", args.zenoh_config] if args.zenoh_config else []
     learner = ["learner", "--listen", args.listen, "--out", args.out, "--min-servers", str(args.workers), *shared,
                *zcfg]
@@ -61,7 +84,7 @@ def plan(args) -> list[tuple[str, list[str]]]:
     if args.resume:
         learner.append("--resume")
     checkpoint = args.checkpoint
-    if checkpoint is None and not args.resume and not args.play:  # start from the shipped policy of this preset, if there is one
+    if checkpoint is None and not args.resume:  # start from (or play) the shipped policy of this preset, if any
         from services.learner.policies import shipped_policies
 
         if args.preset in shipped_policies():

@@ -182,11 +182,17 @@ class RewardsConfig(Strict):
     @field_validator("terms")
     @classmethod
     def _known_terms(cls, value):
-        from prior_common.env.rewards import REWARD_FUNCTIONS
+        from prior_common.env.rewards import PARAM_CHECKS, REWARD_FUNCTIONS
 
         unknown = sorted(set(value) - set(REWARD_FUNCTIONS))
         if unknown:
             raise ValueError(f"rewards.terms: unknown term(s) {unknown}; known: {sorted(REWARD_FUNCTIONS)}")
+        for name, term in value.items():
+            if name in PARAM_CHECKS:
+                try:
+                    PARAM_CHECKS[name](term.params)
+                except (ValueError, TypeError) as err:
+                    raise ValueError(f"rewards.terms.{name}.params: {err}") from None
         return value
 
 

@@ -2,7 +2,7 @@
 
 The hot path has no Python loop over envs: physics and depth run in C on the batch's thread
 pool (`Batch.step(nstep=decimation)`, the depth rangefinder at 30 Hz inside it), the height
-scan and the terrain under the feet are one `Batch.ray` call on the same pool, and
+scan and the terrain under the feet are exact lookups in the tile's box geometry (terrain.HeightLookup), and
 observations, rewards and terminations are numpy over (N, …) arrays. Done envs are reset in
 place; the observation returned for them is the first of their new episode.
 """

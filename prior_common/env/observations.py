@@ -66,10 +66,11 @@ def height_scan_points(shape: tuple[int, int], resolution: float) -> np.ndarray:
 def normalise_depth(raw: np.ndarray, near: float, far: float) -> np.ndarray:
     """Rangefinder depth (−1 on a miss) to [0, 1]: 0 at `near`, 1 at `far` or beyond or a miss."""
     d = raw.astype(np.float32)
-    d[raw < 0] = far
     d -= np.float32(near)
-    d *= np.float32(1.0 / (far - near))
-    return np.clip(d, 0.0, 1.0, out=d)
+    d /= np.float32(far) - np.float32(near)  # the same float32 difference as at raw = far: exactly 1 there
+    np.clip(d, 0.0, 1.0, out=d)
+    d[raw < 0] = 1.0  # a miss reads far, exactly
+    return d
 
 
 def depth_noise(depth: np.ndarray, bias: np.ndarray, std: float, hole_prob: float, near: float, far: float,
@@ -79,7 +80,7 @@ def depth_noise(depth: np.ndarray, bias: np.ndarray, std: float, hole_prob: floa
     noise = rng.standard_normal(depth.shape, dtype=np.float32)
     noise *= np.float32(std / scale)
     noisy = depth + noise + (bias / scale).astype(np.float32)[:, None, None]
-    if hole_prob > 0:  # a binomial count of holes at uniform pixels: far cheaper than one uniform per pixel
-        holes = rng.integers(0, noisy.size, rng.binomial(noisy.size, hole_prob))
+    if hole_prob > 0:  # a binomial count of distinct pixels: far cheaper than one uniform draw per pixel
+        holes = rng.choice(noisy.size, rng.binomial(noisy.size, hole_prob), replace=False)
         noisy.reshape(-1)[holes] = 1.0
     return np.clip(noisy, 0.0, 1.0).astype(np.float32)

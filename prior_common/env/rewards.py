@@ -137,19 +137,31 @@ def joint_limits(s, p):
     return np.sum(np.clip(lo - s.q, 0, None) + np.clip(s.q - hi, 0, None), axis=1)
 
 
+def leg_joint_indices(names) -> list[int]:
+    """Columns of the (N, 12) leg arrays for leg joint suffixes such as "hip_roll" (both sides)."""
+    names = list(names)
+    unknown = sorted(set(names) - set(LEG_JOINTS_PER_SIDE))
+    if unknown:
+        raise ValueError(f"unknown leg joint(s) {unknown}; leg joints are {list(LEG_JOINTS_PER_SIDE)}")
+    return [i for i, n in enumerate(LEG_JOINT_NAMES) if n.split("_", 1)[1] in names]
+
+
 @reward
 def joint_deviation(s, p):
     """Σ |q − q_default| over the joints named in params["joints"] (leg joint suffixes such as
     "hip_roll", both sides). Keeps hip roll/yaw near neutral, as Isaac Lab's humanoid configs do:
     without it an early policy can settle into a splayed-leg shuffle that the gait terms,
     exp(−λe), no longer pull it out of."""
-    names = list(p.get("joints", ("hip_roll", "hip_yaw")))
-    unknown = sorted(set(names) - set(LEG_JOINTS_PER_SIDE))
-    if unknown:
-        raise ValueError(f"rewards.terms.joint_deviation.params.joints: unknown {unknown}; leg joints are "
-                         f"{list(LEG_JOINTS_PER_SIDE)}")
-    idx = [i for i, n in enumerate(LEG_JOINT_NAMES) if n.split("_", 1)[1] in names]
+    idx = leg_joint_indices(p.get("joints", JOINT_DEVIATION_DEFAULT))
     return np.sum(np.abs(s.q[:, idx] - s.q_default[idx]), axis=1)
+
+
+JOINT_DEVIATION_DEFAULT = ("hip_roll", "hip_yaw")
+
+# Checks of a term's params, run when the config is loaded (a bad name fails there, not at the first step).
+PARAM_CHECKS: dict[str, Callable[[dict], object]] = {
+    "joint_deviation": lambda p: leg_joint_indices(p.get("joints", JOINT_DEVIATION_DEFAULT)),
+}
 
 
 @reward

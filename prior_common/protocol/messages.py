@@ -314,10 +314,11 @@ class InfoReply:
     episode_rate_hz: float = 30.0
     config: dict = field(default_factory=dict)  # free-form config summary
     terrain: dict = field(default_factory=dict)  # TerrainGrid description, see PROTOCOL.md
+    selected: int = 0  # the env whose depth and height scan the episode stream carries now
 
     def to_wire(self) -> dict:
         return {
-            "type": "info_reply", "server_id": self.server_id, "num_envs": self.num_envs,
+            "type": "info_reply", "selected": int(self.selected), "server_id": self.server_id, "num_envs": self.num_envs,
             "num_actions": self.num_actions,
             "observation_spec": {k: f.to_wire() for k, f in self.observation_spec.items()},
             "depth": self.depth.to_wire() if self.depth else None,
@@ -344,6 +345,7 @@ class InfoReply:
             episode_rate_hz=float(get_field(m, "episode_rate_hz", (int, float), required=False, default=30.0)),
             config=get_field(m, "config", dict, required=False, default={}),
             terrain=get_field(m, "terrain", dict, required=False, default={}),
+            selected=get_int(m, "selected", required=False, default=0, minimum=0),
         )
 
 

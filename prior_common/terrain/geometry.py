@@ -90,8 +90,8 @@ def pad_edges(edges: list[np.ndarray], size: int | None = None) -> np.ndarray:
 def distance_to_edges(edges: np.ndarray, xy: np.ndarray, heights: np.ndarray | None = None) -> np.ndarray:
     """Horizontal distance (N, M) from points xy (N, M, 2) to the nearest face in edges (N, E, 6).
 
-    Faces of box terrain are axis-aligned segments with x0 ≤ x1 and y0 ≤ y1 (terrain_edges makes them so), so
-    the distance to one is that to a degenerate rectangle: hypot of the per-axis overshoots.
+    Faces of box terrain are axis-aligned segments, so the distance to one is that to a degenerate rectangle:
+    hypot of the per-axis overshoots past its extent (the endpoints may come in either order).
     With the terrain heights under the points (N, M), only the faces whose high side is at that height count:
     the drops off the surface each point stands on (step nosing, gap rim, box top edge), not the risers up
     from it. NaN rows of edges are padding; inf where no face counts (a plane tile; the floor with heights).
@@ -99,8 +99,10 @@ def distance_to_edges(edges: np.ndarray, xy: np.ndarray, heights: np.ndarray | N
     xy = np.asarray(xy)
     px, py = xy[:, :, None, 0], xy[:, :, None, 1]  # (N, M, 1)
     e = edges[:, None]  # (N, 1, E, 6)
-    dx = np.maximum(np.maximum(e[..., 0] - px, px - e[..., 2]), 0.0)
-    dy = np.maximum(np.maximum(e[..., 1] - py, py - e[..., 3]), 0.0)
+    x_lo, x_hi = np.minimum(e[..., 0], e[..., 2]), np.maximum(e[..., 0], e[..., 2])
+    y_lo, y_hi = np.minimum(e[..., 1], e[..., 3]), np.maximum(e[..., 1], e[..., 3])
+    dx = np.maximum(np.maximum(x_lo - px, px - x_hi), 0.0)
+    dy = np.maximum(np.maximum(y_lo - py, py - y_hi), 0.0)
     distance = np.hypot(dx, dy)
     counts = ~np.isnan(distance)
     if heights is not None:

@@ -79,12 +79,13 @@ def cmd_learner(args: argparse.Namespace) -> int:
     runner = LearnerRunner(env, cfg.learner, out_dir=out, config_json=cfg.model_dump_json(),
                            on_iteration=on_iteration, on_estimates=on_estimates)
     try:
-        if args.resume and (out / "checkpoints" / LATEST).exists():
+        resumed = args.resume and (out / "checkpoints" / LATEST).exists()
+        if resumed:
             print(f"[learner] resuming from {out / 'checkpoints' / LATEST} at iteration "
                   f"{runner.load(out / 'checkpoints' / LATEST)}", flush=True)
-        elif args.resume:
+        elif args.resume and not args.play:
             print(f"[learner] --resume: no checkpoint in {out}/checkpoints, starting at iteration 0", flush=True)
-        elif args.checkpoint or args.play:
+        if not resumed and (args.checkpoint or args.play):
             from services.learner.shipped import DEFAULT_POLICY, resolve_checkpoint, shipped_policies
 
             name = args.checkpoint or (cfg.name if cfg.name in shipped_policies() else DEFAULT_POLICY)
@@ -104,6 +105,7 @@ def cmd_learner(args: argparse.Namespace) -> int:
         runner.learn(max(0, total - runner.iteration))
     finally:
         runner.close()
+        on_estimates.close()
         env.close()
         session.close()
     return 0

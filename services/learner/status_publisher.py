@@ -62,12 +62,13 @@ class EstimatesPublisher:
     def selected(self, member: Any) -> int:
         """The server's env this member streams (server-side index)."""
         with self._lock:
-            env, owner = self._selected.get(member.server_id, (0, member))
+            # a server that joined (or re-joined) since the last select streams what its info said at joining
+            env, owner = self._selected.get(member.server_id, (member.info.selected, member))
             if owner is None:  # selected before it joined: it is this member's now
                 self._selected[member.server_id] = (env, member)
-            elif owner is not member:  # the server re-joined since: it streams env 0 again
+            elif owner is not member:
                 self._selected.pop(member.server_id, None)
-                env = 0
+                env = member.info.selected
         return env if 0 <= env < member.num_envs else 0
 
     def env_ids(self) -> list[int]:

@@ -213,7 +213,7 @@ class SimServer:
             depth=self.depth, max_episode_length=int(env.max_episode_length), control_dt=float(env.dt),
             next_step=self.next_step, preset=self.preset,
             max_request_bytes=self.request_limits.max_message_bytes, episode_rate_hz=self.episode_rate_hz,
-            config=cfg.model_dump(mode="json"), terrain=env.terrain_description())
+            config=cfg.model_dump(mode="json"), terrain=env.terrain_description(), selected=self.selected)
 
     def reset(self) -> ResetReply:
         obs = self.env.reset()

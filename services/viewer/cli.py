@@ -69,13 +69,13 @@ def _router_answers(endpoint: str, timeout_s: float = 1.0) -> bool:
 
 
 def play_command(policy: str, port: int) -> list[str]:
-    """`prior up --play` of a shipped policy (its name is its preset) on a free loopback port, one sim server."""
+    """`prior up --play` of a shipped policy (with its own training config) on a free loopback port, one sim server."""
     import socket
 
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
         free = sock.getsockname()[1]
-    return [sys.executable, "-m", "prior_cli", "up", "--play", "--preset", policy, "--checkpoint", policy,
+    return [sys.executable, "-m", "prior_cli", "up", "--play", "--checkpoint", policy, "--out", f"runs/play-{policy}",
             "--workers", "1", "--envs", "16", "--listen", f"tcp/127.0.0.1:{free}", "--viewer-port", str(port)]
 
 

@@ -16,6 +16,16 @@ def test_depth_noise_has_the_configured_holes_sigma_and_bias():
     assert abs(np.nanmean(kept[:32]) - 0.01) < 5e-4 and abs(np.nanmean(kept[32:]) + 0.01) < 5e-4  # 0.03 m / 3 m
     assert abs(np.nanstd(kept[:32]) - 0.02 / 3.0) < 3e-4
     assert noisy.dtype == np.float32 and noisy.min() >= 0.0 and noisy.max() <= 1.0
+    half = O.depth_noise(clean, bias, std=0.0, hole_prob=0.5, near=0.0, far=3.0, rng=rng)
+    assert abs((half == 1.0).mean() - 0.5) < 0.01  # distinct pixels: no shortfall from repeats
+
+
+def test_normalised_depth_reads_far_exactly_on_a_miss_and_at_far():
+    raw = np.array([[-1.0, 5.0, 0.05, 2.525]])
+    for near, far in ((0.05, 5.0), (0.2, 3.3), (0.0, 3.0)):
+        d = O.normalise_depth(raw, near, far)
+        assert d[0, 0] == 1.0 and d[0, 1] == 1.0 and d.dtype == np.float32
+    np.testing.assert_allclose(O.normalise_depth(raw, 0.05, 5.0)[0, 2:], [0.0, 0.5], atol=1e-6)
 
 
 def test_rotations_match_numpy_cross_and_invert_each_other():

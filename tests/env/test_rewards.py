@@ -279,9 +279,14 @@ def test_joint_deviation_counts_only_the_named_joints():
     np.testing.assert_allclose(r, [0.2, 0.5])  # |0 − 0.1| · 2 and |0.5 − 0.1| + |0 − 0.1|
 
 
-def test_joint_deviation_names_an_unknown_joint():
+def test_joint_deviation_names_an_unknown_joint_when_the_config_loads():
     with pytest.raises(ValueError, match="hip_wobble"):
         REWARD_FUNCTIONS["joint_deviation"](state(), {"joints": ["hip_wobble"]})
+    from prior_common.config import load_preset
+
+    with pytest.raises(ValueError, match=r"rewards.terms.joint_deviation.params.*hip_wobble"):
+        load_preset("cpu-small", {"rewards": {"terms": {"joint_deviation": {"weight": -0.5,
+                                                                             "params": {"joints": ["hip_wobble"]}}}}})
 
 
 def test_every_registered_term_is_tested():

@@ -107,3 +107,14 @@ def test_estimates_follow_the_streamed_env(system):
         est, frame = run_until_streamed(runner, estimates, frames, 3)
     assert all(f.selected == 3 for f in frames.all()) and all(e["env_ids"].tolist() == [3] for e in estimates.all())
     assert runner.on_estimates.env_ids() == [3]
+
+    # a learner that joins now (a restart with --resume while the servers and viewer run on) starts its
+    # estimates at the env the server streams, which the server's info reply carries
+    late_env = RemoteVecEnv(router.session, min_servers=1, wait_for_servers_s=20)
+    try:
+        late_env.sync_membership()
+        _, late_estimates = make_publishers(router.session, late_env)
+        assert late_env.members[0].info.selected == 3 and late_estimates.env_ids() == [3]
+        late_estimates.close()
+    finally:
+        late_env.close()

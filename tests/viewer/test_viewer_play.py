@@ -22,7 +22,7 @@ def test_router_answers_only_when_something_listens():
 def test_play_command_is_prior_up_play_of_that_policy_on_a_private_port():
     argv = play_command("flat-blind", 8099)
     assert argv[2:5] == ["prior_cli", "up", "--play"]
-    assert argv[argv.index("--preset") + 1] == argv[argv.index("--checkpoint") + 1] == "flat-blind"
+    assert argv[argv.index("--checkpoint") + 1] == "flat-blind" and "--preset" not in argv  # up uses its own config
     assert argv[argv.index("--viewer-port") + 1] == "8099"
     assert argv[argv.index("--listen") + 1] != "tcp/127.0.0.1:7447"
 
