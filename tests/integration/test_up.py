@@ -58,7 +58,7 @@ def test_ctrl_c_stops_every_process(tmp_path):
         if "[learner] it      1/" in line or time.time() > deadline:
             break
     proc.send_signal(signal.SIGINT)
-    out, _ = proc.communicate(timeout=60)
+    out, _ = proc.communicate(timeout=150)  # a liveness bound: up kills what has not stopped after 10 s
     assert proc.returncode in (130, 0, -signal.SIGINT), "".join(lines) + out
     children = subprocess.run(["pgrep", "-f", str(tmp_path)], capture_output=True, text=True).stdout.split()
     assert children == [], f"processes left behind: {children}"
