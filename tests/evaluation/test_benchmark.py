@@ -124,3 +124,23 @@ def test_no_shipped_policy_is_a_clear_error(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     with pytest.raises(FileNotFoundError, match="no policy is shipped"):
         evaluate_checkpoint(None, EvalSettings(episodes=1))
+
+
+def test_window_velocity_error_sees_the_mean_motion_not_the_instant():
+    """A base slid forward along its heading at the commanded 0.5 m/s (qvel stays ~0): the per-step error is the
+    whole command, the 1 s window error is ~0."""
+    from prior_common.env import observations as O
+
+    cfg = blind_config()
+    env, _, _ = make_tile_env(cfg, [("plane", 0)], 2, command=(0.5, 0.0, 0.0), seconds=3.0, noise=False)
+
+    def slide(obs):
+        yaw = O.yaw_of(env.qpos[:, 3:7])
+        qpos = env.qpos.copy()
+        qpos[:, 0] += 0.5 * env.dt * np.cos(yaw)
+        qpos[:, 1] += 0.5 * env.dt * np.sin(yaw)
+        env.qpos[:] = qpos
+        return np.zeros((env.num_envs, 12), np.float32)
+
+    s = evaluate(env, slide).summary()
+    assert s["mean_vel_error_1s"] < 0.05 and s["mean_vel_error"] > 0.3

@@ -41,7 +41,9 @@ Metrics (per terrain type and level, and overall)
 -------------------------------------------------
 success_rate, fall_rate (share of episodes ending in a failure termination), mean_reward (env reward per
 control step, the training reward incl. all terms), mean_return (per episode), mean_vel_error
-(mean |v_xy − v_cmd_xy| in m/s, base frame), mean_yaw_rate_error (rad/s), mean_progress (the largest
+(mean |v_xy − v_cmd_xy| in m/s, base frame, per control step), mean_vel_error_1s (the same with v the
+base's mean velocity over consecutive 1 s windows, heading frame: tracking without the within-stride
+swing of the base), mean_yaw_rate_error (rad/s), mean_progress (the largest
 distance of the success measure reached, m), and gait quality:
 - joint_rmse: RMS over joints and steps of q − θ_d (rad), θ_d the gait generator's reference;
 - foot_slip: mean horizontal speed of feet in contact (m/s);
@@ -221,6 +223,8 @@ class EpisodeRecords:
     path: np.ndarray  # m, Σ |v_xy| dt
     action_rate: np.ndarray
     action_count: np.ndarray
+    window_error: np.ndarray  # Σ over 1 s windows of |mean v_xy − v_cmd_xy|
+    windows: np.ndarray
     robot_mass: float
     dt: float
     extra: dict = field(default_factory=dict)
@@ -251,6 +255,7 @@ class EpisodeRecords:
             "mean_reward": ratio(self.reward, self.steps),
             "mean_return": float(self.reward[m].mean()),
             "mean_vel_error": ratio(self.vel_error, self.alive_steps),
+            "mean_vel_error_1s": ratio(self.window_error, self.windows),
             "mean_yaw_rate_error": ratio(self.yaw_error, self.alive_steps),
             "mean_progress": float(self.progress[m].mean()),
             "mean_episode_s": float(self.steps[m].mean() * self.dt),
@@ -293,7 +298,7 @@ def evaluate(env, policy_fn: PolicyFn, steps: int | None = None, plane_distance:
     rec = EpisodeRecords(kinds=kinds, levels=levels, reached=z(bool), fell=z(bool), steps=z(np.int64), reward=z(),
                          progress=z(), alive_steps=z(np.int64), vel_error=z(), yaw_error=z(), joint_sq=z(), slip=z(),
                          slip_count=z(np.int64), clearance=z(), swings=z(np.int64), energy=z(), path=z(),
-                         action_rate=z(), action_count=z(np.int64),
+                         action_rate=z(), action_count=z(np.int64), window_error=z(), windows=z(np.int64),
                          robot_mass=float(env.model.body_mass[env.idx.leg_body_ids].sum()), dt=dt)
     active = np.ones(n, dtype=bool)
     clip = env.cfg.robot.clip_actions
@@ -302,6 +307,8 @@ def evaluate(env, policy_fn: PolicyFn, steps: int | None = None, plane_distance:
     peak = np.zeros((n, 2))
     swing_len = np.zeros((n, 2), dtype=np.int64)
     leg_q, leg_dof = env.idx.leg_qpos_adr, env.idx.leg_dof_adr
+    window = max(1, int(round(1.0 / dt)))  # control steps per velocity window
+    window_xy, window_steps = env.qpos[:, :2].copy(), np.zeros(n, dtype=np.int64)
     mark_done = getattr(policy_fn, "mark_done", None)
     start = time.perf_counter()
     for t in range(steps):
@@ -328,6 +335,16 @@ def evaluate(env, policy_fn: PolicyFn, steps: int | None = None, plane_distance:
             rec.reached |= alive & (dist >= thr) & (qpos[:, 2] > min_z)
             lin = O.quat_rotate_inverse(qpos[:, 3:7], qvel[:, :3])
             rec.alive_steps[alive] += 1
+            window_steps[alive] += 1
+            full = alive & (window_steps >= window)
+            if full.any():
+                yaw = O.yaw_of(qpos[full, 3:7])
+                d = (xy[full] - window_xy[full]) / (window * dt)
+                v = np.stack([np.cos(yaw) * d[:, 0] + np.sin(yaw) * d[:, 1],
+                              -np.sin(yaw) * d[:, 0] + np.cos(yaw) * d[:, 1]], axis=1)
+                rec.window_error[full] += np.linalg.norm(v - env.commands[full, :2], axis=1)
+                rec.windows[full] += 1
+                window_xy[full], window_steps[full] = xy[full], 0
             rec.vel_error[alive] += np.linalg.norm(lin[:, :2] - env.commands[:, :2], axis=1)[alive]
             rec.yaw_error[alive] += np.abs(qvel[:, 5] - env.commands[:, 2])[alive]
             rec.joint_sq[alive] += np.sum((qpos[:, leg_q] - env.gait.theta_d) ** 2, axis=1)[alive]
@@ -549,7 +566,7 @@ def format_report(result: dict) -> str:
     lines.append("")
     lines.append(markdown_table(PAPER_HEADER + EXTRA_HEADER, [paper_row(result)]))
     lines.append("")
-    header = ["Terrain", "Level", "Success", "Falls", "Reward/step", "Vel err", "Progress (m)", "Joint RMSE",
+    header = ["Terrain", "Level", "Success", "Falls", "Reward/step", "Vel err", "Vel err 1 s", "Progress (m)", "Joint RMSE",
               "Slip", "Clearance", "CoT", "Action rate", "Mean level"]
     rows = []
     for k in EVAL_TERRAINS:
@@ -559,7 +576,7 @@ def format_report(result: dict) -> str:
         groups = [(e["level"], e)] + ([(e["top_level"], e["top"])] if "top" in e else [])
         for lv, g in groups:
             rows.append([k, str(lv), g["success_rate"], g["fall_rate"], g["mean_reward"], g["mean_vel_error"],
-                         g["mean_progress"], g["joint_rmse"], g["foot_slip"], g["foot_clearance"],
+                         g.get("mean_vel_error_1s"), g["mean_progress"], g["joint_rmse"], g["foot_slip"], g["foot_clearance"],
                          g["cost_of_transport"], g["action_smoothness"], e.get("mean_level")])
     lines.append(markdown_table(header, rows))
     cur = result.get("curriculum")
