@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -19,7 +20,19 @@ UP = [sys.executable, "-m", "prior_cli", "up", "--workers", "2", "--envs", "4", 
 
 
 def run_watching_status(proc: subprocess.Popen, endpoint: str, timeout_s: float) -> tuple[str, list[dict]]:
-    """Wait for `prior up`'s embedded router, collect prior/learner/status until the process exits."""
+    """Wait for `prior up`'s embedded router, collect prior/learner/status until the process exits. On any
+    failure the whole process group (`prior up` started with start_new_session) is killed: nothing is left."""
+    try:
+        return _watch_status(proc, endpoint, timeout_s)
+    except BaseException:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        raise
+
+
+def _watch_status(proc: subprocess.Popen, endpoint: str, timeout_s: float) -> tuple[str, list[dict]]:
     statuses: list[dict] = []
     session = None
     deadline = time.time() + 90
@@ -39,7 +52,7 @@ def run_watching_status(proc: subprocess.Popen, endpoint: str, timeout_s: float)
 def test_up_trains_k_iterations_publishes_status_and_exits_0(tmp_path):
     endpoint = free_endpoint()
     proc = subprocess.Popen([*UP, "--iterations", "2", "--out", str(tmp_path / "run"), "--listen", endpoint],
-                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     out, statuses = run_watching_status(proc, endpoint, timeout_s=240)
     assert proc.returncode == 0, out[-3000:]
     assert "[learner] it      2/" in out
@@ -58,9 +71,13 @@ def test_ctrl_c_stops_every_process(tmp_path):
         if "[learner] it      1/" in line or time.time() > deadline:
             break
     proc.send_signal(signal.SIGINT)
-    out, _ = proc.communicate(timeout=150)  # a liveness bound: up kills what has not stopped after 10 s
+    try:
+        out, _ = proc.communicate(timeout=150)  # a liveness bound: up kills what has not stopped after 10 s
+        children = subprocess.run(["pgrep", "-f", str(tmp_path)], capture_output=True, text=True).stdout.split()
+    finally:  # whatever happened, leave nothing running for the tests after this one
+        proc.kill()
+        subprocess.run(["pkill", "-9", "-f", str(tmp_path)], capture_output=True)
     assert proc.returncode in (130, 0, -signal.SIGINT), "".join(lines) + out
-    children = subprocess.run(["pgrep", "-f", str(tmp_path)], capture_output=True, text=True).stdout.split()
     assert children == [], f"processes left behind: {children}"
 
 
@@ -75,7 +92,8 @@ def test_up_play_walks_the_shipped_policy_without_training(tmp_path):
     endpoint = free_endpoint()
     proc = subprocess.Popen([sys.executable, "-m", "prior_cli", "up", "--play", "--play-seconds", "20", "--no-viewer",
                              "--workers", "1", "--envs", "4", "--out", str(tmp_path / "run"), "--listen", endpoint],
-                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
     out, statuses = run_watching_status(proc, endpoint, timeout_s=180)
     assert proc.returncode == 0, out[-3000:]
     assert f"[learner] playing {DEFAULT_POLICY}" in out and "[play]" in out
