@@ -33,6 +33,8 @@ def register(subparsers) -> None:
                    help="no training: step the sim servers with the policy's mean action (--checkpoint, default "
                         "the shipped policy of --preset, else the default shipped policy) for a viewer to show")
     p.add_argument("--play-seconds", type=float, default=None, help="with --play: stop after this long")
+    p.add_argument("--play-speed", type=float, default=1.0,
+                   help="with --play: times real time (default 1: what a viewer should show; 0: as fast as it goes)")
     p.add_argument("--precision", choices=("fp32", "bf16"), default=None, help="override learner.precision")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default=None, help="override learner.device")
     add_preset_args(p)
@@ -99,7 +101,7 @@ def cmd_learner(args: argparse.Namespace) -> int:
             runner.iteration = int(ckpt.get("iteration", 0)) if args.play else runner.iteration
             print(f"[learner] {'playing' if args.play else 'initial weights from'} {name}", flush=True)
         if args.play:
-            runner.play(args.play_seconds)
+            runner.play(args.play_seconds, speed=args.play_speed)
             return 0
         total = args.iterations if args.iterations is not None else cfg.learner.max_iterations
         runner.learn(max(0, total - runner.iteration))

@@ -104,6 +104,7 @@ class RemoteVecEnv(VecEnv):
         self.num_actions = NUM_ACTIONS
         self.num_envs = 0
         self.max_episode_length = 1
+        self.step_dt = 0.0  # seconds of sim time per step (the servers' control_dt), once servers joined
         self.cfg: dict[str, Any] = {}
         self.members: list[Member] = []
         self.valid_mask = torch.ones(0, dtype=torch.bool, device=self.device)
@@ -213,6 +214,7 @@ class RemoteVecEnv(VecEnv):
         if self.members:
             first = self.members[0].info
             self.max_episode_length = first.max_episode_length
+            self.step_dt = first.control_dt
             self.cfg = first.config
 
     def _drop(self, member: Member, reason: str) -> None:

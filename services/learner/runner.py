@@ -151,14 +151,16 @@ class LearnerRunner:
         if self._writer is not None:
             self._writer.flush()
 
-    def play(self, seconds: float | None = None, report_every_s: float = 5.0) -> dict[str, Any]:
+    def play(self, seconds: float | None = None, report_every_s: float = 5.0, speed: float = 1.0) -> dict[str, Any]:
         """Step the env with the policy's mean action, without learning, for `seconds` (None: until
-        interrupted). Estimates and status are published as in training, so a viewer shows the policy
-        live; the status's iteration stays at the loaded checkpoint's. Returns the last report."""
+        interrupted), at `speed` × real time (the env's `step_dt`; 0: as fast as it goes), so a viewer
+        shows natural motion. Estimates and status are published as in training; the status's
+        iteration stays at the loaded checkpoint's. Returns the last report."""
         self.alg.policy.actor.eval()
         deadline = None if seconds is None else time.monotonic() + seconds
         obs, env_log, steps = self._obs, RolloutLog(), 0
-        start = last = time.perf_counter()
+        start = last = paced_start = time.perf_counter()
+        paced_steps = 0
         stats: dict[str, Any] = {}
         while deadline is None or time.monotonic() < deadline:
             if self._sync_membership():
@@ -172,6 +174,14 @@ class LearnerRunner:
             env_log.add(extras.get("log"))
             self._publish_estimates()
             steps += 1
+            step_dt = float(getattr(self.env, "step_dt", 0.0) or 0.0)
+            if speed > 0 and step_dt > 0:
+                paced_steps += 1
+                ahead = paced_start + paced_steps * step_dt / speed - time.perf_counter()
+                if ahead > 0:
+                    time.sleep(ahead)
+                elif ahead < -1.0:  # fell behind by a second (a slow step): pace from here, do not race
+                    paced_start, paced_steps = time.perf_counter(), 0
             now = time.perf_counter()
             if now - last >= report_every_s or (deadline is not None and time.monotonic() >= deadline):
                 env_means = env_log.means()

@@ -101,3 +101,4 @@ def test_up_play_walks_the_shipped_policy_without_training(tmp_path):
     assert not (tmp_path / "run" / "checkpoints").exists()
     assert statuses and statuses[-1]["iteration"] == record["iteration"] and statuses[-1]["steps_per_s"] > 0
     assert statuses[-1]["mode"] == "play"
+    assert statuses[-1]["steps_per_s"] <= 4 * 50 * 1.3  # paced to real time (4 envs at 50 Hz), not racing
