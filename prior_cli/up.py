@@ -28,7 +28,8 @@ def register(sub) -> None:
     p.add_argument("--viewer-port", type=int, default=8080)
     p.add_argument("--resume", action="store_true")
     p.add_argument("--checkpoint", default=None,
-                   help="initial weights (a path or a shipped policy name; default: the shipped policy of --preset)")
+                   help="initial weights (a path or a shipped policy name; default: the shipped policy of --preset "
+                        "when no --set is given)")
     p.add_argument("--play", action="store_true",
                    help="no training: the learner steps the sim servers with the policy (--checkpoint or the shipped "
                         "one) so the viewer shows it walking")
@@ -84,7 +85,9 @@ def plan(args) -> list[tuple[str, list[str]]]:
     if args.resume:
         learner.append("--resume")
     checkpoint = args.checkpoint
-    if checkpoint is None and not args.resume:  # start from (or play) the shipped policy of this preset, if any
+    # start from (or play) the shipped policy of this preset, if any, when the preset is used as it is
+    # (--set may change the observations or networks the shipped weights were made for)
+    if checkpoint is None and not args.resume and (args.play or not args.overrides):
         from services.learner.policies import shipped_policies
 
         if args.preset in shipped_policies():
