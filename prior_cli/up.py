@@ -105,6 +105,10 @@ def plan(args) -> list[tuple[str, list[str]]]:
 
 def cmd_up(args) -> int:
     procs: list[tuple[str, subprocess.Popen]] = []
+    # Ctrl-C / kill -INT stops everything even when started in the background (`nohup prior up &`), where the
+    # shell hands SIGINT down ignored and Python would not raise KeyboardInterrupt; the children then get the
+    # default disposition back too.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
     def stop_all(sig=signal.SIGINT):
         for _, p in procs:
