@@ -43,9 +43,9 @@ def _prior(*args: str) -> list[str]:
     return [sys.executable, "-m", "prior_cli", *args]
 
 
-def play_config(args) -> str:
-    """For --play: the policy's own training config, written to <out>/play-config.json, so the sim servers
-    and the actor are exactly those it was trained with (whatever the preset says today)."""
+def play_config(args) -> tuple[str, str]:
+    """For --play: (the policy played, its own training config written to <out>/play-config.json), so the
+    sim servers and the actor are exactly those it was trained with (whatever the preset says today)."""
     import json
     from pathlib import Path
 
@@ -59,8 +59,7 @@ def play_config(args) -> str:
     path = Path(args.out) / "play-config.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(policy.config))
-    args.checkpoint = args.checkpoint or name
-    return str(path)
+    return name, str(path)
 
 
 def plan(args) -> list[tuple[str, list[str]]]:
@@ -69,7 +68,7 @@ def plan(args) -> list[tuple[str, list[str]]]:
 
     if args.play and args.iterations is not None:
         raise SystemExit("prior up: --iterations means PPO iterations; --play does not train (use --play-seconds)")
-    preset = play_config(args) if args.play else args.preset
+    checkpoint, preset = play_config(args) if args.play else (args.checkpoint, args.preset)
     cfg = load_config(argparse.Namespace(preset=preset, overrides=args.overrides))
     envs = args.envs or max(1, cfg.env.num_envs // max(args.workers, 1))
     shared = ["--preset", preset] + [x for o in args.overrides for x in ("--set", o)]
@@ -84,10 +83,9 @@ def plan(args) -> list[tuple[str, list[str]]]:
         learner += ["--iterations", str(args.iterations)]
     if args.resume:
         learner.append("--resume")
-    checkpoint = args.checkpoint
-    # start from (or play) the shipped policy of this preset, if any, when the preset is used as it is
+    # training starts from the shipped policy of this preset, if any, when the preset is used as it is
     # (--set may change the observations or networks the shipped weights were made for)
-    if checkpoint is None and not args.resume and (args.play or not args.overrides):
+    if checkpoint is None and not args.resume and not args.overrides:
         from services.learner.policies import shipped_policies
 
         if args.preset in shipped_policies():

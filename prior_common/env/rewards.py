@@ -137,6 +137,9 @@ def joint_limits(s, p):
     return np.sum(np.clip(lo - s.q, 0, None) + np.clip(s.q - hi, 0, None), axis=1)
 
 
+JOINT_DEVIATION_DEFAULT = ("hip_roll", "hip_yaw")
+
+
 def leg_joint_indices(names) -> list[int]:
     """Columns of the (N, 12) leg arrays for leg joint suffixes such as "hip_roll" (both sides)."""
     names = list(names)
@@ -155,8 +158,6 @@ def joint_deviation(s, p):
     idx = leg_joint_indices(p.get("joints", JOINT_DEVIATION_DEFAULT))
     return np.sum(np.abs(s.q[:, idx] - s.q_default[idx]), axis=1)
 
-
-JOINT_DEVIATION_DEFAULT = ("hip_roll", "hip_yaw")
 
 # Checks of a term's params, run when the config is loaded (a bad name fails there, not at the first step).
 PARAM_CHECKS: dict[str, Callable[[dict], object]] = {

@@ -23,6 +23,28 @@ def heights_from_boxes(box_pos: np.ndarray, box_size: np.ndarray, xy: np.ndarray
     return np.max(np.where(inside, top, 0.0), axis=-1, initial=0.0)
 
 
+def height_cells(box_pos: np.ndarray, box_size: np.ndarray, clip: float | None = None,
+                 decimals: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Box terrain as a piecewise-constant height field: the sorted x and y coordinates of every box face
+    (xs (X,), ys (Y,)) and the height of each cell between consecutive ones (X − 1, Y − 1); the floor (0) lies
+    outside. clip: cut to the square |x|, |y| ≤ clip (its sides become faces too); decimals: round the
+    coordinates first, so faces a float sliver apart are one."""
+    pos, size = np.asarray(box_pos, float).reshape(-1, 3), np.asarray(box_size, float).reshape(-1, 3)
+    used = size[:, 2] > 0
+    pos, size = pos[used], size[used]
+    faces = []
+    for axis in (0, 1):
+        e = np.concatenate([pos[:, axis] - size[:, axis], pos[:, axis] + size[:, axis]])
+        if clip is not None:
+            e = np.clip(np.concatenate([e, [-clip, clip]]) if e.size else e, -clip, clip)
+        faces.append(np.unique(e if decimals is None else np.round(e, decimals)))
+    xs, ys = faces
+    if xs.size < 2 or ys.size < 2:
+        return xs, ys, np.zeros((max(xs.size - 1, 0), max(ys.size - 1, 0)))
+    gx, gy = np.meshgrid((xs[:-1] + xs[1:]) / 2, (ys[:-1] + ys[1:]) / 2, indexing="ij")
+    return xs, ys, heights_from_boxes(pos, size, np.stack([gx.ravel(), gy.ravel()], -1)).reshape(gx.shape)
+
+
 def terrain_edges(box_pos: np.ndarray, box_size: np.ndarray) -> np.ndarray:
     """Every vertical face of one tile's terrain (E, 6): x0, y0, x1, y1 of its horizontal segment, then the
     terrain heights on its low and high side.

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from prior_common.terrain.geometry import heights_from_boxes
+from prior_common.terrain.geometry import height_cells
 
 _TILE_STRIDE = 1.0e4  # m; larger than any tile with its border, so the shifted ranges never overlap
 
@@ -31,18 +31,14 @@ class HeightLookup:
         self.ny_cells = np.zeros(len(box_pos), np.int64)
         nx_total = ny_total = n_cells = 0
         for t, (pos, size) in enumerate(zip(box_pos, box_size)):
-            used = size[:, 2] > 0
-            pos, size = pos[used], size[used]
-            xs = np.unique(np.concatenate([pos[:, 0] - size[:, 0], pos[:, 0] + size[:, 0]]))
-            ys = np.unique(np.concatenate([pos[:, 1] - size[:, 1], pos[:, 1] + size[:, 1]]))
-            mid_x, mid_y = _cell_centres(xs), _cell_centres(ys)
-            gx, gy = np.meshgrid(mid_x, mid_y, indexing="ij")
-            h = heights_from_boxes(pos, size, np.stack([gx.ravel(), gy.ravel()], axis=1))
+            xs, ys, inner = height_cells(pos, size)
+            h = np.zeros((xs.size + 1, ys.size + 1))  # the floor beyond the outermost faces
+            h[1:-1, 1:-1] = inner
             self.x_start[t], self.y_start[t], self.cell_start[t] = nx_total, ny_total, n_cells
-            self.nx_cells[t], self.ny_cells[t] = len(mid_x), len(mid_y)
+            self.nx_cells[t], self.ny_cells[t] = h.shape
             xs_all.append(xs + t * _TILE_STRIDE)
             ys_all.append(ys + t * _TILE_STRIDE)
-            cells.append(h)
+            cells.append(h.ravel())
             nx_total, ny_total, n_cells = nx_total + len(xs), ny_total + len(ys), n_cells + h.size
         self.xs = np.concatenate(xs_all) if xs_all else np.zeros(0)
         self.ys = np.concatenate(ys_all) if ys_all else np.zeros(0)
@@ -67,9 +63,3 @@ class HeightLookup:
         h = self.heights[self.cell_start[tiles] + ix * self.ny_cells[tiles] + iy]
         return np.where(np.isfinite(xy).all(axis=-1), h, np.nan)
 
-
-def _cell_centres(edges: np.ndarray) -> np.ndarray:
-    """One point inside each of the len(edges) + 1 intervals the sorted edges cut the line into."""
-    if edges.size == 0:
-        return np.zeros(1)
-    return np.concatenate([[edges[0] - 1.0], (edges[:-1] + edges[1:]) / 2, [edges[-1] + 1.0]])

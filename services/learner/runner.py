@@ -188,13 +188,8 @@ class LearnerRunner:
                 stats = {
                     "mode": "play", "iteration": self.iteration, "num_envs": self.num_envs,
                     "steps_per_s": steps * self.num_envs / max(now - last, 1e-9),
-                    "mean_reward": float(np.mean(self._episode_returns)) if self._episode_returns else float("nan"),
-                    "mean_episode_length": (float(np.mean(self._episode_lengths)) if self._episode_lengths
-                                            else float("nan")),
-                    "terrain_level": env_means.get("terrain/level", float("nan")),
-                    "terrain_levels": {k.removeprefix("terrain/level/"): v for k, v in env_means.items()
-                                       if k.startswith("terrain/level/")},
-                    "episodes": len(self._episode_lengths), "seconds": now - start, "env_log": env_means,
+                    **self._episode_stats(env_means),
+                    "episodes": len(self._episode_lengths), "seconds": now - start,
                 }
                 if self.print_progress:
                     print(f"[play] {now - start:7.1f} s | {self.num_envs} envs | {stats['steps_per_s']:7.0f} steps/s "
@@ -274,16 +269,23 @@ class LearnerRunner:
             "steps_per_s": num_samples / max(done - start, 1e-9),
             "collection_s": collected - start,
             "update_s": done - collected,
-            "mean_reward": float(np.mean(self._episode_returns)) if self._episode_returns else float("nan"),
-            "mean_episode_length": float(np.mean(self._episode_lengths)) if self._episode_lengths else float("nan"),
             "mean_step_reward": step_reward_sum / self.cfg.num_steps_per_env,
-            "terrain_level": env_means.get("terrain/level", float("nan")),
-            "terrain_levels": {k.removeprefix("terrain/level/"): v for k, v in env_means.items()
-                               if k.startswith("terrain/level/")},
+            **self._episode_stats(env_means),
             "losses": losses,
-            "env_log": env_means,
         }
         return obs, stats
+
+    def _episode_stats(self, env_means: dict[str, float]) -> dict[str, Any]:
+        """Means over the last 100 finished episodes and the env's terrain levels (training and play)."""
+        nan = float("nan")
+        return {
+            "mean_reward": float(np.mean(self._episode_returns)) if self._episode_returns else nan,
+            "mean_episode_length": float(np.mean(self._episode_lengths)) if self._episode_lengths else nan,
+            "terrain_level": env_means.get("terrain/level", nan),
+            "terrain_levels": {k.removeprefix("terrain/level/"): v for k, v in env_means.items()
+                               if k.startswith("terrain/level/")},
+            "env_log": env_means,
+        }
 
     # ---- membership ------------------------------------------------------------------------------
     def _wait_for_envs(self) -> None:

@@ -18,7 +18,7 @@ import mujoco
 import numpy as np
 
 from prior_common.robot import constants as C
-from prior_common.terrain.geometry import heights_from_boxes
+from prior_common.terrain.geometry import height_cells
 
 # ----------------------------------------------------------------------------- primitive meshes
 
@@ -346,21 +346,9 @@ def heightfield_mesh(box_pos: np.ndarray, box_size: np.ndarray, half: float,
     mesh holds the cells' tops above the floor and the vertical faces where neighbouring heights
     differ (down to the floor at the tile border). Nothing is drawn twice (no nested or buried box
     faces), which keeps a software rasteriser fast; all faces point outward (front side)."""
-    pos = np.asarray(box_pos, np.float64).reshape(-1, 3)
-    size = np.asarray(box_size, np.float64).reshape(-1, 3)
-    keep = np.all(size > 0, axis=1)
-    pos, size = pos[keep], size[keep]
-    if pos.shape[0] == 0:
+    if not np.any(np.asarray(box_size, np.float64).reshape(-1, 3)[:, 2] > 0):
         return np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint32)
-    edges = []
-    for axis in (0, 1):
-        e = np.concatenate([pos[:, axis] - size[:, axis], pos[:, axis] + size[:, axis], [-half, half]])
-        e = np.unique(np.round(np.clip(e, -half, half), 6))
-        edges.append(e)
-    xs, ys = edges
-    cx, cy = (xs[:-1] + xs[1:]) / 2, (ys[:-1] + ys[1:]) / 2
-    gx, gy = np.meshgrid(cx, cy, indexing="ij")
-    h = heights_from_boxes(pos, size, np.stack([gx.ravel(), gy.ravel()], -1)).reshape(gx.shape)
+    xs, ys, h = height_cells(box_pos, box_size, clip=half, decimals=6)
     h = np.where(h > min_height, h, 0.0)
     quads = []
     # tops, facing +z: per x-column, runs of cells of equal height along y; then equal runs of
