@@ -367,31 +367,24 @@ def heightfield_mesh(box_pos: np.ndarray, box_size: np.ndarray, half: float,
         x0, x1, y0, y1 = xs[i0], xs[i1 + 1], ys[j0], ys[j1 + 1]
         quads.append(np.stack([np.stack([x0, y0, z], -1), np.stack([x1, y0, z], -1),
                                np.stack([x1, y1, z], -1), np.stack([x0, y1, z], -1)], 1))
-    # faces at x = const between cells (i, j) and (i + 1, j), with the floor outside the tile; a run of
-    # cells along the line with the same two heights is one face
-    hp = np.pad(h, ((1, 1), (0, 0)))
-    a, b = hp[:-1], hp[1:]  # (nx + 1, ny): height on the −x side and on the +x side of x-line k
-    k, j = np.nonzero(a != b)
-    if k.size:
+    # vertical faces where neighbouring cells differ, with the floor outside the tile; a run of cells
+    # along the line with the same two heights is one face. Worked out for lines u = const (u = x, v = y),
+    # then for y-lines on the transposed grid with u and v swapped back.
+    for hu, us, vs, swap in ((h, xs, ys, False), (h.T, ys, xs, True)):
+        hp = np.pad(hu, ((1, 1), (0, 0)))
+        a, b = hp[:-1], hp[1:]  # height on the −u side and on the +u side of u-line k
+        k, j = np.nonzero(a != b)
+        if not k.size:
+            continue
         (k, ha, hb), j0, j1 = _merge_runs([k, a[k, j], b[k, j]], j)
-        x, y0, y1 = xs[k.astype(np.int64)], ys[j0], ys[j1 + 1]
+        u, v0, v1 = us[k.astype(np.int64)], vs[j0], vs[j1 + 1]
         lo, hi = np.minimum(ha, hb), np.maximum(ha, hb)
-        plus = ha > hb  # the high side is −x: the face looks toward +x
-        c = np.stack([np.stack([x, y0, lo], -1), np.stack([x, y1, lo], -1),
-                      np.stack([x, y1, hi], -1), np.stack([x, y0, hi], -1)], 1)  # this order faces +x
-        c[~plus] = c[~plus][:, ::-1]
-        quads.append(c)
-    hp = np.pad(h, ((0, 0), (1, 1)))
-    a, b = hp[:, :-1], hp[:, 1:]  # (nx, ny + 1): height on the −y side and on the +y side of y-line k
-    i, k = np.nonzero(a != b)
-    if i.size:
-        (k, ha, hb), i0, i1 = _merge_runs([k, a[i, k], b[i, k]], i)
-        y, x0, x1 = ys[k.astype(np.int64)], xs[i0], xs[i1 + 1]
-        lo, hi = np.minimum(ha, hb), np.maximum(ha, hb)
-        plus = ha > hb  # the high side is −y: the face looks toward +y
-        c = np.stack([np.stack([x0, y, lo], -1), np.stack([x1, y, lo], -1),
-                      np.stack([x1, y, hi], -1), np.stack([x0, y, hi], -1)], 1)  # this order faces −y
-        c[plus] = c[plus][:, ::-1]
+        c = np.stack([np.stack([u, v0, lo], -1), np.stack([u, v1, lo], -1),
+                      np.stack([u, v1, hi], -1), np.stack([u, v0, hi], -1)], 1)  # this order faces +u
+        faces_minus = ha < hb  # the high side is +u: the face looks toward −u
+        if swap:  # (v, u, z) is a reflection of (u, v, z): it turns every face around
+            c, faces_minus = c[:, :, [1, 0, 2]], ~faces_minus
+        c[faces_minus] = c[faces_minus][:, ::-1]
         quads.append(c)
     if not quads:
         return np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint32)
