@@ -14,3 +14,10 @@ sensors:
   depth: {enabled: false}
 learner:
   use_depth: false
+# Fine-tuning stage (from iteration 1525 of the first 119-minute run): a plateau at 0.22 m/s
+# tracking error, where exp(-e²/0.25) is already 0.85 of its maximum and barely pulls; a narrower
+# kernel makes the last 0.1 m/s worth as much as the first.
+rewards:
+  terms:
+    track_lin_vel_xy: {weight: 2.0, params: {sigma: 0.1}}
+    track_ang_vel_z: {weight: 1.0, params: {sigma: 0.15}}
