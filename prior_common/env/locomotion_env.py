@@ -161,7 +161,7 @@ class LocomotionEnv:
         d = self.cfg.sensors.depth
         self._depth_stale[ids] = True
         self.depth_bias[ids] = self.rng.uniform(d.bias[0], d.bias[1], ids.size) if self.cfg.sensors.noise.enabled else 0.0
-        self.prev_foot_pos[ids] = self._foot_positions()[ids]
+        self.prev_foot_pos[ids] = self._foot_positions(ids)
 
     def step(self, actions: np.ndarray):
         cfg, n = self.cfg, self.num_envs
@@ -197,7 +197,7 @@ class LocomotionEnv:
 
         done = failed | timed_out
         done_ids = np.flatnonzero(done)
-        log = self._log(parts, reasons, failed, done_ids)
+        log = self._log(parts, reasons, failed, done_ids, state.base_lin_vel)
         finished_returns = self.episode_return[done_ids].copy()
         if done_ids.size:
             self.reset_ids(done_ids)
@@ -232,10 +232,11 @@ class LocomotionEnv:
 
     # ---- sensing ------------------------------------------------------------------------------
 
-    def _foot_positions(self) -> np.ndarray:
-        """Sole centres (N, 2, 3): the foot bodies' frames applied to the sole offset."""
-        xp = self.xpos[:, self.idx.foot_bodies]
-        rot = self.xmat[:, self.idx.foot_bodies].reshape(-1, 2, 3, 3)
+    def _foot_positions(self, ids: np.ndarray | None = None) -> np.ndarray:
+        """Sole centres (n, 2, 3) of envs ids (default all): the foot bodies' frames applied to the sole offset."""
+        ids = slice(None) if ids is None else ids
+        xp = self.xpos[ids][:, self.idx.foot_bodies]
+        rot = self.xmat[ids][:, self.idx.foot_bodies].reshape(-1, 2, 3, 3)
         return xp + rot @ self.sole_offset
 
     def _terrain_heights(self, ids: np.ndarray | None = None):
@@ -248,7 +249,7 @@ class LocomotionEnv:
         c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
         px, py = self.scan_points[:, 0][None], self.scan_points[:, 1][None]
         scan_xy = np.stack([base[:, :1] + c * px - s * py, base[:, 1:2] + s * px + c * py], axis=-1)
-        xy = np.concatenate([base[:, None, :2], self._foot_positions()[ids, :, :2], scan_xy], axis=1)  # (n, 3+P, 2)
+        xy = np.concatenate([base[:, None, :2], self._foot_positions(ids)[:, :, :2], scan_xy], axis=1)  # (n, 3+P, 2)
         h = self.heights(self.tile[ids, 0] * self.grid.cols + self.tile[ids, 1], xy)
         return h[:, 0], h[:, 1:3], h[:, 3:]
 
@@ -395,7 +396,7 @@ class LocomotionEnv:
             state.foot_edge_distance = np.nan_to_num(state.foot_edge_distance, nan=np.inf)
         return state, failed, reasons, timed_out
 
-    def _log(self, parts, reasons, failed, done_ids) -> dict[str, float]:
+    def _log(self, parts, reasons, failed, done_ids, base_lin_vel) -> dict[str, float]:
         log = {f"reward/{k}": float(v.mean()) for k, v in parts.items()}
         log["terrain/level"] = self.curriculum.mean_level()
         for kind, level in self.curriculum.mean_level_per_type().items():
@@ -408,8 +409,8 @@ class LocomotionEnv:
         log["commands/speed"] = float(np.linalg.norm(self.commands[:, :2], axis=1).mean())
         ok = ~reasons["diverged"]
         if np.any(ok):
-            vel = O.quat_rotate_inverse(self.qpos[ok, 3:7], self.qvel[ok, :3])[:, :2]
-            log["tracking/lin_vel_error"] = float(np.linalg.norm(vel - self.commands[ok, :2], axis=1).mean())
+            error = np.linalg.norm(base_lin_vel[:, :2] - self.commands[:, :2], axis=1)
+            log["tracking/lin_vel_error"] = float(error[ok].mean())
         return log
 
     # ---- viewer ---------------------------------------------------------------------------------

@@ -77,10 +77,11 @@ def depth_noise(depth: np.ndarray, bias: np.ndarray, std: float, hole_prob: floa
                 rng: np.random.Generator) -> np.ndarray:
     """Paper Table II: per-episode bias (N,), Gaussian σ, holes (read as far), on normalised depth."""
     scale = far - near
-    noise = rng.standard_normal(depth.shape, dtype=np.float32)
-    noise *= np.float32(std / scale)
-    noisy = depth + noise + (bias / scale).astype(np.float32)[:, None, None]
+    noisy = rng.standard_normal(depth.shape, dtype=np.float32)  # in place from here: one buffer
+    noisy *= np.float32(std / scale)
+    noisy += depth
+    noisy += (bias / scale).astype(np.float32)[:, None, None]
     if hole_prob > 0:  # a binomial count of distinct pixels: far cheaper than one uniform draw per pixel
         holes = rng.choice(noisy.size, rng.binomial(noisy.size, hole_prob), replace=False)
         noisy.reshape(-1)[holes] = 1.0
-    return np.clip(noisy, 0.0, 1.0).astype(np.float32)
+    return np.clip(noisy, 0.0, 1.0, out=noisy)

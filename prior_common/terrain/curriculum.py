@@ -26,6 +26,8 @@ class TerrainCurriculum:
             self.cols[start : start + n] = columns[(np.arange(n) * len(columns)) // max(n, 1)]
             start += n
         self.levels = rng.integers(0, min(cfg.max_init_level, grid.rows - 1) + 1, size=num_envs)
+        kinds = np.asarray(grid.kinds)[self.cols]  # an env's column, so its type, never changes
+        self._type_masks = {k: kinds == k for k in grid.columns_of if np.any(kinds == k)}
 
     def update(
         self, env_ids: np.ndarray, distance_walked: np.ndarray, commanded_distance: np.ndarray
@@ -56,5 +58,4 @@ class TerrainCurriculum:
 
     def mean_level_per_type(self) -> dict[str, float]:
         """Mean level of the envs on each terrain type that has envs."""
-        kinds = np.asarray(self.grid.kinds)[self.cols]
-        return {k: float(self.levels[kinds == k].mean()) for k in self.grid.columns_of if np.any(kinds == k)}
+        return {k: float(self.levels[mask].mean()) for k, mask in self._type_masks.items()}
