@@ -15,10 +15,15 @@ from pathlib import Path
 def register(sub) -> None:
     p = sub.add_parser("ship", help="ship a run's latest checkpoint as a named policy inside the package")
     p.add_argument("--run", required=True, help="the run folder (prior train/learner --out)")
+    p.add_argument("--checkpoint", default=None,
+                   help="a checkpoint of that run to ship (default: its latest), e.g. RUN/checkpoints/model_002000.pt")
     p.add_argument("--name", required=True, help="policy name, e.g. flat-blind")
-    p.add_argument("--command", required=True, help="the exact command that trained it (recorded)")
+    p.add_argument("--command", dest="train_command", required=True, help="the exact command that trained it (recorded)")
     p.add_argument("--commit", default=None, help="the commit it was trained at (default: HEAD)")
     p.add_argument("--notes", default="", help="free text recorded with the policy")
+    p.add_argument("--mark", action="append", default=[], metavar="ITERATION=TEXT",
+                   help="a labelled line on the curves (e.g. where a resumed stage changed the preset); repeatable")
+    p.add_argument("--into", default=None, help="folder to write to (default: the package's policies folder)")
     p.set_defaults(func=cmd_ship)
 
 
@@ -29,20 +34,28 @@ def cmd_ship(args) -> int:
     from services.learner.evaluation.curves import plot_curves
     from services.learner.shipped import POLICY_DIR
 
-    source = find_checkpoint(args.run)
+    marks = {}
+    for mark in args.mark:
+        iteration, sep, text = mark.partition("=")
+        if not sep or not iteration.strip().isdigit():
+            raise ValueError(f"--mark expects ITERATION=TEXT, got {mark!r}")
+        marks[int(iteration)] = text
+    source = find_checkpoint(args.checkpoint or args.run)
     if source is None:
-        raise FileNotFoundError(f"no checkpoint in {args.run}")
+        raise FileNotFoundError(f"no checkpoint {args.checkpoint or 'in ' + args.run}")
     ckpt = load_checkpoint(source)
     ckpt.pop("optimizer_state_dict", None)
-    POLICY_DIR.mkdir(parents=True, exist_ok=True)
-    atomic_save(ckpt, POLICY_DIR / f"{args.name}.pt")
-    plot_curves([args.run], POLICY_DIR / f"{args.name}.png", labels=[args.name])
+    into = Path(args.into) if args.into else POLICY_DIR
+    into.mkdir(parents=True, exist_ok=True)
+    atomic_save(ckpt, into / f"{args.name}.pt")
+    marks[int(ckpt["iteration"])] = f"shipped: {int(ckpt['iteration'])}"
+    plot_curves([args.run], into / f"{args.name}.png", labels=[args.name], marks=marks)
     commit = args.commit or subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                                            text=True).stdout.strip()
-    record = {"name": args.name, "iteration": int(ckpt["iteration"]), "command": args.command, "commit": commit,
+    record = {"name": args.name, "iteration": int(ckpt["iteration"]), "command": args.train_command, "commit": commit,
               "source": str(source.name), "shipped_at": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
               "notes": args.notes, "torch": torch.__version__}
-    (POLICY_DIR / f"{args.name}.json").write_text(json.dumps(record, indent=2) + "\n")
-    size = (POLICY_DIR / f"{args.name}.pt").stat().st_size / 1e6
+    (into / f"{args.name}.json").write_text(json.dumps(record, indent=2) + "\n")
+    size = (into / f"{args.name}.pt").stat().st_size / 1e6
     print(f"shipped {args.name}: iteration {record['iteration']}, {size:.1f} MB, curves {args.name}.png")
     return 0

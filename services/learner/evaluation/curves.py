@@ -1,10 +1,10 @@
 """Training curves like the paper's Fig. 5: mean reward (top) and mean terrain level (bottom) against
-iteration, several runs on one figure, read from the TensorBoard event files LearnerRunner writes
+iteration, with the velocity-tracking error below when the runs logged it, several runs on one figure, read from the TensorBoard event files LearnerRunner writes
 (<run>/tensorboard/events.out.tfevents.*, one scalar per iteration, step = iteration).
 
 Tags (LearnerRunner._report): `train/mean_reward` (mean return of the last 100 finished episodes;
 absent until an episode has finished), `train/mean_step_reward` (mean reward per step of the
-rollout, the fallback), and the env log's `terrain/level`. Runs written before the runner stripped
+rollout, the fallback), and the env log's `terrain/level` and `tracking/lin_vel_error`. Runs written before the runner stripped
 the leading slash that LocalVecEnv/RemoteVecEnv's log_scalars add carry `/terrain/level`; both
 spellings are read.
 """
@@ -17,6 +17,7 @@ from pathlib import Path
 REWARD_TAGS = ("train/mean_reward", "/train/mean_reward")
 STEP_REWARD_TAGS = ("train/mean_step_reward", "/train/mean_step_reward")
 LEVEL_TAGS = ("terrain/level", "/terrain/level")
+TRACKING_TAGS = ("tracking/lin_vel_error", "/tracking/lin_vel_error")
 
 
 def event_dir(run: str | Path) -> Path:
@@ -50,46 +51,57 @@ def _first(scalars: dict, tags: Sequence[str]):
 
 
 def run_curves(run: str | Path) -> dict:
-    """{"reward": (steps, values), "reward_tag": tag, "level": (steps, values), "level_tag": tag} of a run."""
+    """{"reward": (steps, values), "reward_tag": tag, "level": (steps, values), "level_tag": tag,
+    "tracking": (steps, values) or None} of a run."""
     scalars = read_scalars(run)
     reward_tag, reward = _first(scalars, REWARD_TAGS)
     if reward is None:
         reward_tag, reward = _first(scalars, STEP_REWARD_TAGS)
     level_tag, level = _first(scalars, LEVEL_TAGS)
-    return {"reward": reward, "reward_tag": reward_tag, "level": level, "level_tag": level_tag}
+    _, tracking = _first(scalars, TRACKING_TAGS)
+    return {"reward": reward, "reward_tag": reward_tag, "level": level, "level_tag": level_tag, "tracking": tracking}
 
 
 def plot_curves(runs: Sequence[str | Path], out: str | Path, labels: Sequence[str] | None = None,
-                title: str | None = None) -> Path:
-    """Mean reward and mean terrain level against iteration for each run, one figure (PNG)."""
+                title: str | None = None, marks: dict[int, str] | None = None) -> Path:
+    """Mean reward, mean terrain level and (when logged) the velocity-tracking error against iteration
+    for each run, one figure (PNG); marks: {iteration: label} lines (a shipped checkpoint, a resume)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     labels = list(labels) if labels else [Path(r).name or str(r) for r in runs]
-    fig, (ax_r, ax_l) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
+    curves = [run_curves(run) for run in runs]
+    with_tracking = any(c["tracking"] is not None for c in curves)
+    fig, axes = plt.subplots(3 if with_tracking else 2, 1, figsize=(8, 9 if with_tracking else 6.5), sharex=True)
+    ax_r, ax_l = axes[0], axes[1]
     reward_tags = set()
-    for run, label in zip(runs, labels):
-        c = run_curves(run)
+    for c, label in zip(curves, labels):
+        panels = [(ax_r, c["reward"]), (ax_l, c["level"])] + ([(axes[2], c["tracking"])] if with_tracking else [])
         if c["reward"] is not None:
             reward_tags.add(c["reward_tag"].lstrip("/"))
-            steps, values = c["reward"]
-            ax_r.plot(steps, values, marker="." if len(steps) < 30 else None, label=label)
-        if c["level"] is not None:
-            steps, values = c["level"]
-            ax_l.plot(steps, values, marker="." if len(steps) < 30 else None, label=label)
+        for ax, series in panels:
+            if series is not None:
+                steps, values = series
+                ax.plot(steps, values, marker="." if len(steps) < 30 else None, label=label)
     which = " / ".join(sorted(reward_tags)) or "no reward logged"
     ax_r.set_ylabel("mean reward" + (" per step" if reward_tags == {"train/mean_step_reward"} else ""))
     ax_r.set_title(title or "training curves", fontsize=11)
     ax_r.text(0.01, 0.97, which, transform=ax_r.transAxes, va="top", fontsize=8, color="0.4")
     ax_l.set_ylabel("mean terrain level")
-    ax_l.set_xlabel("iteration")
-    from matplotlib.ticker import MaxNLocator
-
-    ax_l.xaxis.set_major_locator(MaxNLocator(integer=True))
-    for ax in (ax_r, ax_l):
+    if with_tracking:
+        axes[2].set_ylabel("mean |v − v_cmd| (m/s)")
+    axes[-1].set_xlabel("iteration")
+    axes[-1].xaxis.set_major_locator(MaxNLocator(integer=True))
+    for ax in axes:
         ax.grid(alpha=0.3)
+        for iteration in marks or {}:
+            ax.axvline(iteration, color="0.3", linestyle="--", linewidth=1)
+    for i, (iteration, text) in enumerate(sorted((marks or {}).items())):  # staggered: neighbours may be close
+        ax_r.text(iteration, 0.97 - 0.07 * (i % 2), f" {text}", transform=ax_r.get_xaxis_transform(), va="top",
+                  fontsize=8, color="0.3")
     handles, names = ax_r.get_legend_handles_labels()
     if not handles:
         handles, names = ax_l.get_legend_handles_labels()

@@ -1,0 +1,59 @@
+"""`prior ship`: a run's checkpoint becomes a named policy (weights without the optimiser, the
+curves PNG with the shipped iteration marked, the record) that loads by path like a shipped one."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from prior_cli.main import main
+from prior_common.config import load_preset
+from services.learner.shipped import load_policy
+from tests.evaluation.helpers import TINY_LEARNER
+
+
+@pytest.fixture(scope="module")
+def run_with_two_checkpoints(tmp_path_factory):
+    from prior_common.env import LocomotionEnv
+    from services.learner.runner import LearnerRunner
+    from services.learner.vec_env import LocalVecEnv
+
+    out = tmp_path_factory.mktemp("ship") / "run"
+    cfg = load_preset("flat-blind", {"env": {"num_envs": 8, "num_threads": 1}, "terrain": {"rows": 3},
+                                     "learner": TINY_LEARNER})
+    runner = LearnerRunner(LocalVecEnv(LocomotionEnv(cfg)), cfg.learner, out_dir=out,
+                           config_json=cfg.model_dump_json(), print_progress=False)
+    runner.learn(1)  # a run saves at its last iteration: model_000001.pt, then model_000002.pt = latest
+    runner.learn(1)
+    runner.close()
+    return out
+
+
+def test_ship_an_earlier_checkpoint_of_a_run(run_with_two_checkpoints, tmp_path):
+    run = run_with_two_checkpoints
+    into = tmp_path / "policies"
+    assert main(["ship", "--run", str(run), "--checkpoint", str(run / "checkpoints" / "model_000001.pt"),
+                 "--name", "tiny", "--command", "prior train --preset flat-blind --out run", "--commit", "abc1234",
+                 "--mark", "1=a stage", "--into", str(into)]) == 0
+    ckpt = torch.load(into / "tiny.pt", weights_only=True)
+    assert ckpt["iteration"] == 1 and "optimizer_state_dict" not in ckpt
+    record = json.loads((into / "tiny.json").read_text())
+    assert record["iteration"] == 1 and record["source"] == "model_000001.pt" and record["commit"] == "abc1234"
+    assert (into / "tiny.png").stat().st_size > 10_000
+    assert load_policy(str(into / "tiny.pt")).iteration == 1
+
+
+def test_ship_defaults_to_the_latest_and_names_a_missing_checkpoint(run_with_two_checkpoints, tmp_path, capsys):
+    run = run_with_two_checkpoints
+    assert main(["ship", "--run", str(run), "--name", "tiny", "--command", "c", "--into", str(tmp_path)]) == 0
+    assert json.loads((tmp_path / "tiny.json").read_text())["iteration"] == 2
+    assert main(["ship", "--run", str(run), "--checkpoint", str(run / "checkpoints" / "model_009999.pt"),
+                 "--name", "other", "--command", "c", "--into", str(tmp_path)]) == 2
+    assert "prior ship: error: no checkpoint" in capsys.readouterr().err
+    assert not (tmp_path / "other.pt").exists()
+    assert main(["ship", "--run", str(run), "--name", "other", "--command", "c", "--mark", "x=1",
+                 "--into", str(tmp_path)]) == 2
+    assert "--mark expects ITERATION=TEXT" in capsys.readouterr().err
+    assert not (tmp_path / "other.pt").exists()
