@@ -14,11 +14,10 @@ sensors:
   depth: {enabled: false}
 learner:
   use_depth: false
-# Narrower tracking kernels than cpu-small's, applied in stages to the shipped run: it plateaued at
-# 0.22 m/s error with exp(-e²/0.25), which pays 0.85 of its maximum there and barely pulls; σ 0.1
-# from iteration 1525 brought it to ≈ 0.10, walking ≈ 15 % slow; σ 0.05 from iteration 2000
-# doubles the pull at that error (README: "How it got there").
+# Fine-tuning stage (from iteration 1525 of the first 119-minute run): a plateau at 0.22 m/s
+# tracking error, where exp(-e²/0.25) is already 0.85 of its maximum and barely pulls; a narrower
+# kernel makes the last 0.1 m/s worth as much as the first.
 rewards:
   terms:
-    track_lin_vel_xy: {weight: 2.0, params: {sigma: 0.05}}
+    track_lin_vel_xy: {weight: 2.0, params: {sigma: 0.1}}
     track_ang_vel_z: {weight: 1.0, params: {sigma: 0.15}}
