@@ -16,7 +16,8 @@ learner:
   use_depth: false
 # Fine-tuning stage (from iteration 1525 of the first 119-minute run): a plateau at 0.22 m/s
 # tracking error, where exp(-e²/0.25) is already 0.85 of its maximum and barely pulls; a narrower
-# kernel makes the last 0.1 m/s worth as much as the first.
+# kernel makes the last 0.1 m/s worth as much as the first. (Narrower still, σ 0.05 from iteration
+# 2000 for 32 min, did not help: 0.10–0.14 m/s across checkpoints, walking faster than commanded.)
 rewards:
   terms:
     track_lin_vel_xy: {weight: 2.0, params: {sigma: 0.1}}
