@@ -1,12 +1,13 @@
-"""Training curves like the paper's Fig. 5: mean reward (top) and mean terrain level (bottom) against
-iteration, with the velocity-tracking error below when the runs logged it, several runs on one figure, read from the TensorBoard event files LearnerRunner writes
+"""Training curves like the paper's Fig. 5: mean reward (top) and mean terrain level against
+iteration, and the velocity-tracking error below when the runs logged it; several runs on one
+figure, read from the TensorBoard event files LearnerRunner writes
 (<run>/tensorboard/events.out.tfevents.*, one scalar per iteration, step = iteration).
 
 Tags (LearnerRunner._report): `train/mean_reward` (mean return of the last 100 finished episodes;
 absent until an episode has finished), `train/mean_step_reward` (mean reward per step of the
-rollout, the fallback), and the env log's `terrain/level` and `tracking/lin_vel_error`. Runs written before the runner stripped
-the leading slash that LocalVecEnv/RemoteVecEnv's log_scalars add carry `/terrain/level`; both
-spellings are read.
+rollout, the fallback), and the env log's `terrain/level` and `tracking/lin_vel_error`. Runs
+written before the runner stripped the leading slash that LocalVecEnv/RemoteVecEnv's log_scalars
+add carry `/terrain/level`; both spellings are read.
 """
 
 from __future__ import annotations
