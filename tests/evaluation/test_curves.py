@@ -20,6 +20,7 @@ def test_curves_of_a_real_training_run(tiny_runs, tmp_path, capsys):
     c = run_curves(tiny_runs[0])
     assert c["level"] is not None and c["level"][0] == [1, 2]
     assert c["reward"] is not None and c["reward"][0][-1] == 2  # mean return, or per step before any episode ended
+    assert c["tracking"] is not None and c["tracking"][0] == [1, 2] and min(c["tracking"][1]) >= 0.0
     out = tmp_path / "fig5.png"
     assert main(["curves", "--run", str(tiny_runs[0]), "--run", str(tiny_runs[1]), "--out", str(out)]) == 0
     assert out.stat().st_size > 10_000
@@ -37,6 +38,7 @@ def test_curves_read_both_tag_spellings(tmp_path):
     c = run_curves(run)
     assert c["reward_tag"] == "train/mean_reward" and c["reward"][1] == [2.0, 4.0, 6.0, 8.0, 10.0]
     assert c["level_tag"] == "terrain/level" and c["level"][1][-1] == 2.5
+    assert c["tracking"] is None  # not logged: the figure has no tracking panel
     assert plot_curves([run], tmp_path / "c.png").stat().st_size > 10_000
 
 
