@@ -140,5 +140,6 @@ def cmd_up(args) -> int:
             time.sleep(0.5)
     except KeyboardInterrupt:
         print("[up] stopping", flush=True)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C (or a forwarding parent's) must not cut this short
         stop_all()
         return 130

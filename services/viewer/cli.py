@@ -79,6 +79,21 @@ def play_command(policy: str, port: int) -> list[str]:
             "--workers", "1", "--envs", "16", "--listen", f"tcp/127.0.0.1:{free}", "--viewer-port", str(port)]
 
 
+def _run_forwarding_signals(argv: list[str]) -> int:
+    """Run argv to its end, passing SIGINT/SIGTERM on to it (`prior up` stops its processes on either).
+    Started in the background (`nohup prior viewer &`) this process inherits SIGINT ignored, and
+    subprocess.call would then outlive a `kill -INT`."""
+    proc = subprocess.Popen(argv)
+
+    def forward(sig, _frame):
+        if proc.poll() is None:
+            proc.send_signal(sig)
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, forward)
+    return proc.wait()
+
+
 def cmd_viewer(args: argparse.Namespace) -> int:
     from prior_common.protocol.session import DEFAULT_ENDPOINT, ENV_CONNECT
 
@@ -95,7 +110,7 @@ def cmd_viewer(args: argparse.Namespace) -> int:
             print(f"[viewer] --play {policy}: no such shipped policy (shipped: {', '.join(shipped_policies())})",
                   file=sys.stderr)
             return 2
-        return subprocess.call(play_command(policy, args.port))
+        return _run_forwarding_signals(play_command(policy, args.port))
     if args.nice > 0 and hasattr(os, "nice"):  # the whole viewer process, Zenoh and viser threads included
         try:
             os.nice(args.nice)

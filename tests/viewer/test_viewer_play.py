@@ -32,3 +32,38 @@ def test_play_of_an_unknown_policy_names_the_shipped_ones():
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 2
     assert "no-such-policy" in out.stderr and "flat-blind" in out.stderr
+
+
+def test_kill_int_stops_the_viewer_and_the_policy_it_plays_even_started_in_the_background():
+    """`nohup prior viewer &` starts with SIGINT ignored; `kill -INT` on the viewer alone must still stop
+    it and every process it started (prior up --play: router/learner, sim server, viewer)."""
+    import os
+    import signal
+    import time
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    proc = subprocess.Popen([sys.executable, "-m", "prior_cli", "viewer", "--play", "--port", str(port)], cwd=REPO,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    lines: list[str] = []
+    try:
+        deadline = time.time() + 180
+        for line in proc.stdout:  # playing: the whole tree is up
+            lines.append(line)
+            if line.startswith("[play]") or time.time() > deadline:
+                break
+        assert any(line.startswith("[play]") for line in lines), "".join(lines)
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=60)
+        time.sleep(1.0)
+        left = subprocess.run(["pgrep", "-g", str(proc.pid)], capture_output=True, text=True).stdout.split()
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    assert proc.returncode == 130, "".join(lines) + out
+    assert "[up] stopping" in out
+    assert left == [], f"processes left behind: {left}"
