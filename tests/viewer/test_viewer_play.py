@@ -6,6 +6,8 @@ import socket
 import subprocess
 import sys
 
+import pytest
+
 from services.viewer.cli import _router_answers, play_command
 from tests.sim_server.processes import REPO
 
@@ -34,9 +36,11 @@ def test_play_of_an_unknown_policy_names_the_shipped_ones():
     assert "no-such-policy" in out.stderr and "flat-blind" in out.stderr
 
 
-def test_kill_int_stops_the_viewer_and_the_policy_it_plays_even_started_in_the_background():
+@pytest.mark.parametrize("target", ["viewer", "group"])
+def test_kill_int_stops_the_viewer_and_the_policy_it_plays_even_started_in_the_background(target):
     """`nohup prior viewer &` starts with SIGINT ignored; `kill -INT` on the viewer alone must still stop
-    it and every process it started (prior up --play: router/learner, sim server, viewer)."""
+    it and every process it started (prior up --play: router/learner, sim server, viewer). "group" is a
+    terminal's Ctrl-C: every process gets SIGINT, and prior up a second one forwarded by the viewer."""
     import os
     import signal
     import time
@@ -55,7 +59,10 @@ def test_kill_int_stops_the_viewer_and_the_policy_it_plays_even_started_in_the_b
             if line.startswith("[play]") or time.time() > deadline:
                 break
         assert any(line.startswith("[play]") for line in lines), "".join(lines)
-        proc.send_signal(signal.SIGINT)
+        if target == "viewer":
+            proc.send_signal(signal.SIGINT)
+        else:
+            os.killpg(proc.pid, signal.SIGINT)
         out, _ = proc.communicate(timeout=60)
         time.sleep(1.0)
         left = subprocess.run(["pgrep", "-g", str(proc.pid)], capture_output=True, text=True).stdout.split()
