@@ -19,6 +19,7 @@ from prior_common.env.commands import sample_commands
 from prior_common.env.randomization import DomainRandomizer
 from prior_common.env.rewards import StepState, compute_rewards
 from prior_common.env.scene import PARKED_HALF, PARKED_Z, build_scene
+from prior_common.gait.calibration import speed_map
 from prior_common.gait.generator import GaitGenerator
 from prior_common.robot import constants as C
 from prior_common.robot.z1 import STANDING_BASE_HEIGHT
@@ -54,6 +55,9 @@ class LocomotionEnv:
         self.curriculum = TerrainCurriculum(cfg.terrain, self.grid, n, self.rng)
         self.randomizer = DomainRandomizer(cfg.randomization, b, self.model, self.idx, self.rng)
         self.gait = GaitGenerator(None, cfg.gait, n, self.dt)
+        if cfg.gait.stride_speed_calibration:
+            self.gait.set_speed_map(*speed_map(self.gait, self.model, self.idx.leg_qpos_adr, self.idx.foot_geoms,
+                                               self.idx.base_body, cfg.gait.calibration_bridge_speed))
         self.terms = {k: t for k, t in cfg.rewards.terms.items() if t.weight != 0.0}
 
         m = self.model

@@ -126,6 +126,13 @@ class GaitConfig(_Strict):
     ankle_joints: tuple[str, ...] = Field(
         default=("left_ankle_pitch", "right_ankle_pitch"), description="joints of the r_ankle term"
     )
+    stride_speed_calibration: bool = Field(
+        default=False, description="pick the reference whose stride, played on the robot's legs, moves the base at "
+        "the commanded speed (calibration.py); off: the templates' Froude-scaled nominal speeds, ~10 % faster than "
+        "their strides on the Z1")
+    calibration_bridge_speed: float = Field(
+        default=0.2, gt=0, description="m/s; below it the calibrated map runs linearly to v_th (the commands' "
+        "min_speed: slower walking commands are zeroed)")
     human: HumanMappingConfig = HumanMappingConfig()
     clip: ClipContactConfig = ClipContactConfig()
     preprocess: PreprocessConfig = PreprocessConfig()

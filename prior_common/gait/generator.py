@@ -9,6 +9,7 @@ Per env, from the command (vx, vy, wz):
   phase        φ ← (φ + Δt/T) mod 1
   reference    θ_d(φ) = (1 − α) θ_l(φ) + α θ_u(φ) + lateral/yaw offsets (config.py)
                θ_l(φ): linear interpolation of the template's P+1 phase samples
+  calibrated   optionally s ← interp(s, speed map) above v_th first (calibration.py)
 Standing: s ≤ v_th gives exactly θ_stand. Between v_th and the slowest walk the reference
 blends from θ_stand into that walk with the same α, so starting and stopping is as smooth as
 any other speed change (no switch at the threshold). Stance ratio and contact windows blend
@@ -61,6 +62,7 @@ class GaitGenerator:
         if library.walks[0].nominal_speed <= self.cfg.v_th:
             raise ValueError("the slowest walking template must be faster than v_th")
         self._anchor = np.array([self.cfg.v_th] + [t.nominal_speed for t in library.walks])
+        self._speed_map: tuple[np.ndarray, np.ndarray] | None = None
         self._period = np.array([t.period for t in ts])
         self._theta = np.stack([t.theta for t in ts])  # (K, P+1, 12)
         self._theta_dot = np.stack([t.dtheta for t in ts])
@@ -83,9 +85,28 @@ class GaitGenerator:
         return np.sqrt(c[:, 0] ** 2 + (self.cfg.lateral_speed_scale * c[:, 1]) ** 2
                        + (self.cfg.yaw_speed_scale_m * c[:, 2]) ** 2)
 
-    def blend(self, commands: np.ndarray):
+    anchors = property(lambda self: self._anchor)
+
+    def set_speed_map(self, command_speeds: np.ndarray, gait_speeds: np.ndarray) -> None:
+        """Gait speed = interp(s, command_speeds, gait_speeds) above v_th from now on (calibration.py)."""
+        c, g = np.asarray(command_speeds, float), np.asarray(gait_speeds, float)
+        if c.shape != g.shape or c.ndim != 1 or np.any(np.diff(c) <= 0) or np.any(np.diff(g) < 0):
+            raise ValueError("speed map: two increasing 1-D arrays of the same length expected")
+        self._speed_map = (c, g)
+        self._out = self.evaluate(self._phase, self._commands)
+        self._dtheta = self._out["theta_dot_d"] * self.dt
+
+    def warp(self, s: np.ndarray) -> np.ndarray:
+        """The reference's gait speed for command speed s (identity without a speed map)."""
+        if self._speed_map is None:
+            return s
+        return np.where(s > self.cfg.v_th, np.interp(s, *self._speed_map), s)
+
+    def blend(self, commands: np.ndarray, warp: bool = True):
         """(l, u, α, s): neighbouring template indices (0 = stand), blend factor, gait speed."""
         s = self.speed_of(commands)
+        if warp:
+            s = self.warp(s)
         last = len(self._anchor) - 1
         lo = np.clip(np.searchsorted(self._anchor, s, side="right") - 1, 0, last)
         hi = np.minimum(lo + 1, last)
@@ -97,11 +118,12 @@ class GaitGenerator:
         lo, hi, a, _ = self.blend(commands)
         return (1 - a) * self._period[lo] + a * self._period[hi]
 
-    def evaluate(self, phase: np.ndarray, commands: np.ndarray) -> dict[str, np.ndarray]:
-        """Reference at given phases (N,) and commands (N, 3); no state is touched."""
+    def evaluate(self, phase: np.ndarray, commands: np.ndarray, warp: bool = True) -> dict[str, np.ndarray]:
+        """Reference at given phases (N,) and commands (N, 3); no state is touched. `warp=False`
+        ignores the speed map (the raw templates, for calibration)."""
         phase = np.mod(np.asarray(phase, float), 1.0)
         commands = np.asarray(commands, float).reshape(-1, 3)
-        lo, hi, a, s = self.blend(commands)
+        lo, hi, a, s = self.blend(commands, warp)
         period = (1 - a) * self._period[lo] + a * self._period[hi]
 
         x = phase * self._num_phase

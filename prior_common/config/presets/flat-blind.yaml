@@ -22,3 +22,7 @@ rewards:
   terms:
     track_lin_vel_xy: {weight: 2.0, params: {sigma: 0.1}}
     track_ang_vel_z: {weight: 1.0, params: {sigma: 0.15}}
+# Third stage (from iteration 2000): the reference gait at 0.5 m/s strode at 0.46 m/s on the Z1 and
+# the policy walked at 0.44; the calibrated reference strides at the commanded speed.
+gait:
+  stride_speed_calibration: true

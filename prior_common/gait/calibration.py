@@ -1,0 +1,68 @@
+"""Stride-speed calibration: command speed -> the reference speed that walks at it on the robot.
+
+The templates' nominal speeds come from dynamic similarity (config.py): a human bin's v* scaled
+by sqrt(g·L). Played on the Z1's legs, the strides are shorter than that: with the pelvis held
+upright, a stance foot moves backwards at 0.46 m/s under the 0.5 m/s reference and at 0.91 m/s
+under the "Free" template (nominal 1.04). A policy rewarded both for following the reference and
+for tracking the command settles in between (the first shipped flat-blind walked at 0.44 m/s
+when commanded 0.5).
+
+`stride_speed` measures the speed a reference implies: the mean backward velocity of the stance
+feet relative to the pelvis over one gait cycle, by forward kinematics of the robot model (the
+speed a non-slipping foot would push the base at). `speed_map` tabulates it over the gait-speed
+range and inverts it, so `GaitGenerator.set_speed_map` can pick the reference whose stride
+matches the command. Below `bridge_speed` the stride of the stand-to-walk blend shrinks to
+nothing, so the map runs linearly from v_th (standing, unchanged) to the calibrated value at
+`bridge_speed`: starting and stopping stay continuous.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+PHASE_SAMPLES = 200
+
+
+def stride_speed(generator, model: mujoco.MjModel, leg_qpos_adr: np.ndarray, foot_geoms: np.ndarray,
+                 base_body: int, speeds: np.ndarray, *, warped: bool = False) -> np.ndarray:
+    """Base speed (m/s) implied by the reference at each forward speed in `speeds` (K,).
+
+    `warped` evaluates the generator as the env does (its speed map applied); by default the raw
+    gait speed s selects the templates."""
+    data = mujoco.MjData(model)
+    phase = np.arange(PHASE_SAMPLES) / PHASE_SAMPLES
+    out = np.zeros(len(speeds))
+    for i, s in enumerate(np.asarray(speeds, float)):
+        commands = np.tile([s, 0.0, 0.0], (PHASE_SAMPLES, 1))
+        ref = generator.evaluate(phase, commands, warp=warped)
+        feet = np.zeros((PHASE_SAMPLES, len(foot_geoms)))
+        for k in range(PHASE_SAMPLES):
+            data.qpos[:] = model.qpos0
+            data.qpos[leg_qpos_adr] = ref["theta_d"][k]
+            mujoco.mj_kinematics(model, data)
+            feet[k] = data.geom_xpos[foot_geoms, 0] - data.xpos[base_body, 0]
+        # central difference over the periodic cycle: d(x)/dφ / T
+        velocity = (np.roll(feet, -1, 0) - np.roll(feet, 1, 0)) * PHASE_SAMPLES / 2 / ref["period"][:, None]
+        stance = ref["contact_ref"] > 0.5
+        out[i] = -velocity[stance].mean() if stance.any() else 0.0
+    return out
+
+
+def speed_map(generator, model: mujoco.MjModel, leg_qpos_adr: np.ndarray, foot_geoms: np.ndarray,
+              base_body: int, bridge_speed: float, num: int = 64) -> tuple[np.ndarray, np.ndarray]:
+    """(command speeds, gait speeds), both increasing, for `np.interp`: the gait speed whose
+    stride moves the base at the command speed; linear from (v_th, v_th) to `bridge_speed`."""
+    v_th = generator.cfg.v_th
+    top = float(generator.anchors[-1])
+    gait = np.linspace(v_th, top, num)
+    implied = np.maximum.accumulate(stride_speed(generator, model, leg_qpos_adr, foot_geoms, base_body, gait))
+    if bridge_speed <= v_th or bridge_speed >= implied[-1]:
+        raise ValueError(f"gait.calibration_bridge_speed {bridge_speed} must lie in (v_th {v_th}, the fastest "
+                         f"stride speed {implied[-1]:.3f})")
+    walking = implied > bridge_speed
+    bridge_gait = float(np.interp(bridge_speed, implied, gait))
+    commands = np.r_[v_th, bridge_speed, implied[walking]]
+    gaits = np.r_[v_th, bridge_gait, gait[walking]]
+    keep = np.r_[True, np.diff(commands) > 1e-9]  # strictly increasing for np.interp
+    return commands[keep], gaits[keep]
