@@ -66,3 +66,51 @@ def speed_map(generator, model: mujoco.MjModel, leg_qpos_adr: np.ndarray, foot_g
     gaits = np.r_[v_th, bridge_gait, gait[walking]]
     keep = np.r_[True, np.diff(commands) > 1e-9]  # strictly increasing for np.interp
     return commands[keep], gaits[keep]
+
+
+def robot_stride_inputs(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray, int]:
+    """(leg_qpos_adr, foot_geoms, base_body) of the Z1 by name, for a model without an env index."""
+    from prior_common.robot import constants as C
+
+    legs = np.array([model.jnt_qposadr[model.joint(name).id] for name in C.LEG_JOINT_NAMES])
+    feet = np.array([model.geom(f"{side}_foot_geom").id for side in ("left", "right")])
+    return legs, feet, model.body(C.BASE_BODY).id
+
+
+def stride_report(cfg, speeds=(0.2, 0.3, 0.4, 0.5, 0.6, 0.8, 1.0)) -> dict:
+    """`prior gait stride`: the stride speed of the raw and the calibrated reference per command speed."""
+    from prior_common.gait.generator import GaitGenerator
+    from prior_common.robot.z1 import build_model
+
+    model = build_model()
+    inputs = robot_stride_inputs(model)
+    gen = GaitGenerator(None, cfg, num_envs=1, dt=0.02)
+    speeds = np.asarray(speeds, float)
+    raw = stride_speed(gen, model, *inputs, speeds)
+    gen.set_speed_map(*speed_map(gen, model, *inputs, cfg.calibration_bridge_speed))
+    calibrated = stride_speed(gen, model, *inputs, speeds, warped=True)
+    return {"command_mps": speeds.round(3).tolist(), "stride_raw_mps": raw.round(3).tolist(),
+            "stride_calibrated_mps": calibrated.round(3).tolist(),
+            "gait_speed_calibrated_mps": gen.warp(speeds).round(3).tolist(),
+            "bridge_speed_mps": cfg.calibration_bridge_speed}
+
+
+def plot_stride(report: dict, out) -> str:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.5, 4.5), constrained_layout=True)
+    c = report["command_mps"]
+    ax.plot(c, c, "k:", label="the command")
+    ax.plot(c, report["stride_raw_mps"], "o-", label="raw templates (Froude-scaled nominal speeds)")
+    ax.plot(c, report["stride_calibrated_mps"], "s-", label="calibrated (gait.stride_speed_calibration)")
+    ax.set_xlabel("commanded forward speed (m/s)")
+    ax.set_ylabel("stride speed on the Z1 (m/s)")
+    ax.set_title("speed the reference gait's stance feet push the base at")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return str(out)

@@ -1,4 +1,4 @@
-"""`prior gait …` subcommands: build, plot, sweep. `register(subparsers)` adds them."""
+"""`prior gait …` subcommands: build, plot, sweep, stride. `register(subparsers)` adds them."""
 
 from __future__ import annotations
 
@@ -44,8 +44,18 @@ def cmd_sweep(args) -> int:
     return 0 if report["max_step_jump_rad"] < 0.05 and report["standing_at_zero"] else 1
 
 
+def cmd_stride(args) -> int:
+    from prior_common.gait.calibration import plot_stride, stride_report
+
+    report = stride_report(GaitConfig(calibration_bridge_speed=args.bridge_speed))
+    if args.out:
+        report["plot"] = plot_stride(report, args.out)
+    print(json.dumps(report) if args.json else "\n".join(f"{k}: {v}" for k, v in report.items()))
+    return 0
+
+
 def register(subparsers) -> argparse.ArgumentParser:
-    gait = subparsers.add_parser("gait", help="reference gait templates: build, plot, sweep")
+    gait = subparsers.add_parser("gait", help="reference gait templates: build, plot, sweep, stride")
     sub = gait.add_subparsers(dest="gait_command", required=True)
 
     p = sub.add_parser("build", help="build a template library from motion data")
@@ -66,6 +76,12 @@ def register(subparsers) -> argparse.ArgumentParser:
     sweep.add_argument("--json", action="store_true", help="print one JSON object")
     sweep.add_argument("--max-speed", type=float, default=None, help="m/s (default: fastest template)")
     sweep.add_argument("--duration", type=float, default=10.0, help="s")
+    p = sub.add_parser("stride", help="stride speed of the reference on the Z1, raw and calibrated")
+    p.add_argument("--bridge-speed", type=float, default=GaitConfig().calibration_bridge_speed,
+                   help="gait.calibration_bridge_speed (m/s)")
+    p.add_argument("--out", default=None, help="PNG file")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_stride)
     return gait
 
 

@@ -1,0 +1,91 @@
+"""Stride-speed calibration: the calibrated reference strides at the commanded speed on the Z1."""
+
+import numpy as np
+import pytest
+
+from prior_common.config import config_from_dict, load_preset
+from prior_common.env import LocomotionEnv
+from prior_common.gait.calibration import speed_map, stride_speed
+from prior_common.gait.config import GaitConfig
+from prior_common.gait.generator import GaitGenerator
+
+
+@pytest.fixture(scope="module")
+def robot():
+    """The env's model and indices (terrain included: calibration runs on what the env steps)."""
+    cfg = config_from_dict(dict(load_preset("flat-blind").model_dump(mode="json"), name="calibration test"), "test")
+    env = LocomotionEnv(cfg, num_envs=2, num_threads=1, seed=0)
+    return env.model, env.idx
+
+
+def _generator(robot, calibrate: bool, bridge: float = 0.2) -> GaitGenerator:
+    model, idx = robot
+    gen = GaitGenerator(None, GaitConfig(), num_envs=3, dt=0.02)
+    if calibrate:
+        gen.set_speed_map(*speed_map(gen, model, idx.leg_qpos_adr, idx.foot_geoms, idx.base_body, bridge))
+    return gen
+
+
+def _implied(gen, robot, speeds):
+    model, idx = robot
+    return stride_speed(gen, model, idx.leg_qpos_adr, idx.foot_geoms, idx.base_body, np.asarray(speeds), warped=True)
+
+
+def test_uncalibrated_reference_strides_slower_than_commanded(robot):
+    """The finding the calibration fixes: Froude-scaled templates are short strides on the Z1."""
+    implied = _implied(_generator(robot, False), robot, [0.3, 0.5, 1.0])
+    assert np.all(implied < 0.93 * np.array([0.3, 0.5, 1.0]))
+
+
+def test_calibrated_reference_strides_at_the_command(robot):
+    speeds = np.array([0.2, 0.3, 0.5, 0.8, 1.0])
+    implied = _implied(_generator(robot, True), robot, speeds)
+    np.testing.assert_allclose(implied, speeds, rtol=0.02)
+
+
+def test_map_keeps_standing_and_is_continuous_and_monotone(robot):
+    gen = _generator(robot, True)
+    v_th = gen.cfg.v_th
+    s = np.linspace(0.0, 1.2, 601)
+    warped = gen.warp(s)
+    np.testing.assert_array_equal(warped[s <= v_th], s[s <= v_th])  # standing and below: unchanged
+    assert np.all(np.diff(warped) >= 0)
+    assert np.max(np.abs(np.diff(warped))) < 0.02  # no jump anywhere on a 2 mm/s grid
+    commands = np.zeros((1, 3))
+    gen.reset(commands=commands)
+    np.testing.assert_array_equal(gen.theta_d[0], gen.theta_stand)
+
+
+def test_env_applies_the_preset_flag(robot):
+    cfg = load_preset("flat-blind")
+    assert cfg.gait.stride_speed_calibration
+    env = LocomotionEnv(cfg, num_envs=2, num_threads=1, seed=0)
+    command = np.array([[0.5, 0.0, 0.0]])
+    assert env.gait.blend(command)[3][0] > 0.5  # a faster template blend than the raw s = 0.5
+    assert GaitGenerator(None, cfg.gait, 1, 0.02).blend(command)[3][0] == pytest.approx(0.5)
+
+
+def test_bad_speed_maps_and_bridges_are_rejected(robot):
+    model, idx = robot
+    gen = GaitGenerator(None, GaitConfig(), num_envs=1, dt=0.02)
+    with pytest.raises(ValueError, match="bridge_speed"):
+        speed_map(gen, model, idx.leg_qpos_adr, idx.foot_geoms, idx.base_body, bridge_speed=0.05)
+    with pytest.raises(ValueError, match="increasing"):
+        gen.set_speed_map(np.array([0.1, 0.1]), np.array([0.1, 0.2]))
+
+
+def test_stride_command_prints_json_and_writes_a_plot(tmp_path, capsys):
+    import argparse
+    import json
+
+    from prior_common.gait.cli import register
+
+    parser = argparse.ArgumentParser(prog="prior")
+    register(parser.add_subparsers(dest="command", required=True))
+    png = tmp_path / "stride.png"
+    args = parser.parse_args(["gait", "stride", "--json", "--out", str(png)])
+    assert args.func(args) == 0
+    report = json.loads(capsys.readouterr().out)
+    np.testing.assert_allclose(report["stride_calibrated_mps"], report["command_mps"], rtol=0.02)
+    assert report["stride_raw_mps"][report["command_mps"].index(0.5)] < 0.47
+    assert png.stat().st_size > 10_000
