@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from prior_common.config import load_preset
+from prior_common.config import config_from_dict, load_preset
 from services.learner.checkpoint import load_checkpoint
 from services.learner.evaluation.benchmark import EvalSettings, evaluate_checkpoint
 from services.learner.shipped import POLICY_DIR, load_policy, resolve_checkpoint, shipped_policies
@@ -24,9 +24,11 @@ def test_flat_blind_is_shipped_with_its_training_record():
 
 @pytest.mark.parametrize("name", SHIPPED)
 def test_shipped_config_matches_its_preset(name):
+    """Loaded through today's schema, the config it was trained with is its preset's. (A field added
+    after shipping takes its default, which must be the behaviour the policy was trained with.)"""
     ckpt = load_checkpoint(resolve_checkpoint(name))  # weights_only=True inside
-    config = json.loads(ckpt["config"])
-    assert config == json.loads(load_preset(name).model_dump_json())
+    config = config_from_dict(json.loads(ckpt["config"]), f"shipped {name}")
+    assert config.model_dump() == load_preset(name).model_dump()
 
 
 @pytest.mark.parametrize("name", SHIPPED)
