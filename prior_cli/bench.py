@@ -20,6 +20,9 @@ def register(sub) -> None:
     s.add_argument("--seconds", type=float, default=5.0)
     s.add_argument("--threads", type=int, default=2)
     s.add_argument("--rounds", type=int, default=5, help="interleaved timing rounds; rates are medians")
+    s.add_argument("--action-noise", type=float, default=0.2,
+                   help="σ of the random actions of all three loops (0: the default pose, robots stand; 0.2: they "
+                        "fall every ~2 s and the env resets often)")
     s.add_argument("--json", action="store_true", help="print JSON only")
     add_preset_args(s)
     s.set_defaults(func=cmd_sim)
@@ -39,6 +42,7 @@ def cmd_sim(args) -> int:
 
     cfg = load_config(args)
     log = None if args.json else (lambda line: print(line, file=sys.stderr, flush=True))
-    result = run_sim_bench(cfg, args.envs, args.seconds, args.threads, rounds=args.rounds, log=log)
+    result = run_sim_bench(cfg, args.envs, args.seconds, args.threads, rounds=args.rounds, log=log,
+                           action_noise=args.action_noise)
     print(json.dumps(result))
     return 0

@@ -1,7 +1,8 @@
 """`prior bench sim`: control steps per second (summed over envs), depth and height scan on,
 measured side by side in one run. The three loops are built first, then timed in interleaved
-rounds and each rate is the median over rounds, so a neighbour's load on a shared machine hits
-all three alike instead of whichever happened to run at the time:
+rounds; each rate is the median over rounds and each ratio the median of the rounds' own ratios,
+so a neighbour's load on a shared machine hits all three alike instead of whichever happened to
+run at the time:
 
 - ceiling: a bare Batch.step(nstep=decimation) loop over the env's own Batch, after a reset: the
   same model and sensors, each sim's own terrain tile and randomised physics, with only ctrl
@@ -37,7 +38,7 @@ def _rate(step, seconds: float) -> float:
             return n / elapsed
 
 
-def ceiling_loop(cfg: PriorConfig, num_envs: int, threads: int):
+def ceiling_loop(cfg: PriorConfig, num_envs: int, threads: int, action_noise: float = 0.2):
     """One control step of the bare Batch loop (see the module docstring)."""
     from prior_common.env import LocomotionEnv
 
@@ -45,7 +46,7 @@ def ceiling_loop(cfg: PriorConfig, num_envs: int, threads: int):
     env.reset()
     rng = np.random.default_rng(0)
     default = np.array(C.DEFAULT_JOINT_POS)
-    noise = cfg.robot.action_scale * 0.2  # the leg targets move as env_loop's actions move them
+    noise = cfg.robot.action_scale * action_noise  # the leg targets move as env_loop's actions move them
 
     def step():
         ctrl = np.broadcast_to(default, env.ctrl.shape).copy()
@@ -56,7 +57,7 @@ def ceiling_loop(cfg: PriorConfig, num_envs: int, threads: int):
     return step
 
 
-def env_loop(cfg: PriorConfig, num_envs: int, threads: int):
+def env_loop(cfg: PriorConfig, num_envs: int, threads: int, action_noise: float = 0.2):
     """One LocomotionEnv.step, and a dict counting steps and resets (falls and time-outs)."""
     from prior_common.env import LocomotionEnv
 
@@ -66,7 +67,7 @@ def env_loop(cfg: PriorConfig, num_envs: int, threads: int):
     counts = {"steps": 0, "resets": 0}
 
     def step():
-        _, _, terminated, truncated, _ = env.step(0.2 * rng.standard_normal((num_envs, 12)))
+        _, _, terminated, truncated, _ = env.step(action_noise * rng.standard_normal((num_envs, 12)))
         counts["steps"] += 1
         counts["resets"] += int(np.sum(terminated | truncated))
 
@@ -85,7 +86,7 @@ def camera_rays(model: mujoco.MjModel, data: mujoco.MjData, cam: int, rows: int,
     return data.cam_xpos[cam].copy(), world / np.linalg.norm(world, axis=1, keepdims=True)
 
 
-def naive_loop(cfg: PriorConfig, num_envs: int):
+def naive_loop(cfg: PriorConfig, num_envs: int, action_noise: float = 0.2):
     """One control step of: one MjModel and MjData per env, taken from a reset env's Batch (same tiles, same randomised physics,
     same start states), stepped in a Python loop on one thread; depth and height-scan rays by mj_multiRay."""
     from prior_common.env import LocomotionEnv
@@ -118,7 +119,7 @@ def naive_loop(cfg: PriorConfig, num_envs: int):
     next_depth = np.zeros(num_envs)
     torso = idx.torso_body
 
-    noise = cfg.robot.action_scale * 0.2
+    noise = cfg.robot.action_scale * action_noise
 
     def step():
         for i, (model, d) in enumerate(zip(models, datas)):
@@ -145,12 +146,16 @@ def naive_loop(cfg: PriorConfig, num_envs: int):
 
 
 def run_sim_bench(cfg: PriorConfig, num_envs: int, seconds: float, threads: int, rounds: int = 5,
-                  log=None) -> dict:
-    """`seconds` of timing per loop, split into `rounds` interleaved rounds; rates are medians."""
+                  log=None, action_noise: float = 0.2) -> dict:
+    """`seconds` of timing per loop, split into `rounds` interleaved rounds; rates are medians.
+    All three loops move the leg targets by action_noise · N(0, 1) actions: 0.2 makes the robots fall
+    every ~2 s (env resets ≈ 10× as often as in training past its first minutes), 0 holds the
+    default pose (time-outs only: the steady state of a policy that walks)."""
     cfg = cfg.model_copy(deep=True)
     cfg.sensors.depth.enabled = True
-    env_step, counts = env_loop(cfg, num_envs, threads)
-    loops = {"ceiling": ceiling_loop(cfg, num_envs, threads), "env": env_step, "naive": naive_loop(cfg, num_envs)}
+    env_step, counts = env_loop(cfg, num_envs, threads, action_noise)
+    loops = {"ceiling": ceiling_loop(cfg, num_envs, threads, action_noise), "env": env_step,
+             "naive": naive_loop(cfg, num_envs, action_noise)}
     for step in loops.values():  # warm-up: first-call allocations, caches
         step()
     rates: dict[str, list[float]] = {name: [] for name in loops}
@@ -160,13 +165,17 @@ def run_sim_bench(cfg: PriorConfig, num_envs: int, seconds: float, threads: int,
         if log:
             log(f"round {r + 1}/{rounds}: " + ", ".join(f"{k} {v[-1]:.0f}" for k, v in rates.items()))
     ceiling, env, naive = (float(np.median(rates[k])) for k in ("ceiling", "env", "naive"))
+    # ratios: the median over rounds of each round's own ratio, so a load change between rounds cancels
+    per_round = {f"{a}_over_{b}": np.array(rates[a]) / np.array(rates[b])
+                 for a, b in (("env", "ceiling"), ("env", "naive"), ("ceiling", "naive"))}
+    paired = {k: float(np.median(v)) for k, v in per_round.items()}
     return {
         "envs": num_envs, "threads": threads, "depth": list(cfg.sensors.depth.crop),
-        "height_scan": list(cfg.sensors.height_scan.shape), "rounds": rounds,
+        "height_scan": list(cfg.sensors.height_scan.shape), "rounds": rounds, "action_noise": action_noise,
         "ceiling": round(ceiling, 1), "env": round(env, 1), "naive": round(naive, 1),
-        "env_over_ceiling": round(env / ceiling, 3), "env_over_naive": round(env / naive, 3),
-        "ceiling_over_naive": round(ceiling / naive, 3),
+        **{k: round(v, 3) for k, v in paired.items()},
         "env_resets_per_step": round(counts["resets"] / max(counts["steps"], 1), 3),
         "spread": {k: [round(min(v), 1), round(max(v), 1)] for k, v in rates.items()},
+        "round_ratios": {k: [round(float(x), 3) for x in v] for k, v in per_round.items()},
         "unit": "control steps per second, summed over envs",
     }

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 # Scales keep every proprio entry O(1) for the networks (legged_gym's choices).
@@ -73,11 +75,29 @@ def normalise_depth(raw: np.ndarray, near: float, far: float) -> np.ndarray:
     return d
 
 
+@functools.cache
+def gaussian_quantiles(bits: int = 16) -> np.ndarray:
+    """The 2^bits mid-point quantiles of N(0, 1), rescaled to unit variance (float32); built once."""
+    from statistics import NormalDist
+
+    inv = NormalDist().inv_cdf
+    q = np.array([inv((i + 0.5) / 2 ** bits) for i in range(2 ** bits)])
+    return (q / q.std()).astype(np.float32)
+
+
+def standard_normal_f32(shape, rng: np.random.Generator) -> np.ndarray:
+    """Independent N(0, 1) draws in float32 by inverse transform on a 16-bit uniform: each value is a
+    random quantile of 65,536 (tails cut at ±4.4σ). Six times cheaper than rng.standard_normal per
+    pixel, which made this the largest cost of the env step after physics."""
+    table = gaussian_quantiles()
+    return np.take(table, rng.integers(0, table.size, shape, dtype=np.uint16))
+
+
 def depth_noise(depth: np.ndarray, bias: np.ndarray, std: float, hole_prob: float, near: float, far: float,
                 rng: np.random.Generator) -> np.ndarray:
     """Paper Table II: per-episode bias (N,), Gaussian σ, holes (read as far), on normalised depth."""
     scale = far - near
-    noisy = rng.standard_normal(depth.shape, dtype=np.float32)  # in place from here: one buffer
+    noisy = standard_normal_f32(depth.shape, rng)  # in place from here: one buffer
     noisy *= np.float32(std / scale)
     noisy += depth
     noisy += (bias / scale).astype(np.float32)[:, None, None]

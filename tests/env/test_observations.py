@@ -37,3 +37,13 @@ def test_rotations_match_numpy_cross_and_invert_each_other():
     np.testing.assert_allclose(O.quat_rotate(q, O.quat_rotate_inverse(q, a)), a, atol=1e-12)
     np.testing.assert_allclose(O.quat_rotate_inverse(q, [0.0, 0.0, -1.0])[:, 2], -(1 - 2 * (q[:, 1] ** 2 + q[:, 2] ** 2)),
                                atol=1e-12)  # projected gravity's z is −R₃₃
+
+
+def test_table_gaussian_is_standard_normal_and_independent():
+    rng = np.random.default_rng(1)
+    x = O.standard_normal_f32((400, 2304), rng).astype(np.float64)
+    assert abs(x.mean()) < 0.005 and abs(x.std() - 1.0) < 0.005
+    for z, p in ((1.0, 0.8413), (2.0, 0.9772), (-1.5, 0.0668)):  # the CDF at a few points
+        assert abs((x < z).mean() - p) < 0.002
+    assert abs(np.corrcoef(x[:, :-1].ravel(), x[:, 1:].ravel())[0, 1]) < 0.005  # neighbouring pixels
+    assert abs(np.abs(x).max() - 4.4) < 0.2  # the tails are cut at the last quantile

@@ -8,6 +8,7 @@ import sys
 
 import mujoco
 import numpy as np
+import pytest
 from PIL import Image
 
 from tests.sim_server.processes import REPO
@@ -41,6 +42,8 @@ def test_bench_sim_prints_one_json_object():
     result = json.loads(line)
     for key in ("ceiling", "env", "naive", "env_over_ceiling", "env_over_naive", "ceiling_over_naive"):
         assert result[key] > 0
-    assert result["rounds"] == 2 and result["env_over_ceiling"] == round(result["env"] / result["ceiling"], 3)
+    assert result["rounds"] == 2 and result["action_noise"] == 0.2
+    for key, ratios in result["round_ratios"].items():  # each ratio: the median of the rounds' own ratios
+        assert len(ratios) == 2 and result[key] == pytest.approx(float(np.median(ratios)), abs=2e-3)
     for low, high in result["spread"].values():
         assert 0 < low <= high
