@@ -823,6 +823,9 @@ class ViewerApp:
             if frustum is not None and time.monotonic() - self._last_frustum_image > 1.0:
                 self._last_frustum_image = time.monotonic()
                 frustum.image = img[::scale, ::scale]
+        elif frame.depth is None and not self.g_depth.label.startswith("depth camera: off"):
+            self.g_depth.image = np.full((36, 64, 3), 60, np.uint8)  # once: a blind preset streams no depth
+            self.g_depth.label = "depth camera: off (this preset is blind, no depth is streamed)"
         scan = frame.height_scan
         hat = self._estimate_row(streamed, "height_scan_hat")
         if scan is not None:

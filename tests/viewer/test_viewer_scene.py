@@ -220,5 +220,6 @@ def test_true_yaw_rate_comes_from_every_frame_of_a_sim_faster_than_real_time(rou
         app._update_panels(frame)
         assert app._yaw_rate_ema == pytest.approx(0.5, abs=1e-3)
         assert "| true | +0.00 | +0.00 | +0.50 |" in app.g_vel_md.content, app.g_vel_md.content
+        assert app.g_depth.label.startswith("depth camera: off")  # the frames carry no depth: say so
     finally:
         app.stop()
