@@ -59,6 +59,12 @@ class LearnerConfig(BaseModel):
     max_grad_norm: float = Field(default=1.0, gt=0, description="gradient-norm clip for actor and critic")
     value_loss_coef: float = Field(default=1.0, description="value loss weight")
     use_clipped_value_loss: bool = Field(default=True, description="PPO2-style clipped value loss")
+    symmetry_coef: float = Field(
+        default=0.0, ge=0, description="weight of the mirror loss: MSE between the action mean of the mirrored "
+        "observation history, mirrored back, and the action mean (prior_common/robot/symmetry.py); 0 = off")
+    symmetry_warmup_steps: int = Field(
+        default=8, ge=0, description="first steps of each rollout column left out of the mirror loss: the mirrored "
+        "pass starts its GRU from zero, the original from the stored state")
 
     # Networks
     actor_hidden_dims: list[int] = Field(default=[512, 256, 128], description="actor MLP on [o_t, e_t, phase] (209-D)")

@@ -29,10 +29,13 @@ from rsl_rl.algorithms import PPO
 from tensordict import TensorDict
 
 from prior_common.config.learner import LearnerConfig
+from prior_common.robot import symmetry
+from prior_common.robot.symmetry import mirror_phase
 
 from .actor_critic import PriorActor, PriorCritic
 from .estimator import NEXT_PROPRIO, NEXT_VALID
-from .obs_layout import BASE_LIN_VEL, DEPTH, HEIGHT_SCAN, PHASE, PROPRIO, PROPRIO_CLEAN
+from .obs_layout import (BASE_LIN_VEL, DEPTH, DEPTH_HISTORY, HEIGHT_SCAN, PHASE, PROPRIO, PROPRIO_CLEAN,
+                         PROPRIO_HISTORY)
 from .policy import InferencePolicy, autocast_context
 from .storage import PriorRolloutStorage
 
@@ -55,6 +58,11 @@ class PriorPPO(PPO):
         self.policy = policy
         self.precision = cfg.precision
         self.estimator_loss_coef = cfg.estimator.loss_coef
+        self.symmetry_coef, self.symmetry_warmup = cfg.symmetry_coef, cfg.symmetry_warmup_steps
+        as_tensor = lambda x, dtype=torch.float32: torch.as_tensor(x, dtype=dtype, device=device)  # noqa: E731
+        self._proprio_perm, self._proprio_sign = as_tensor(symmetry.PROPRIO_PERM, torch.long), as_tensor(
+            symmetry.PROPRIO_SIGN)
+        self._leg_perm, self._leg_sign = as_tensor(symmetry.LEG_PERM, torch.long), as_tensor(symmetry.LEG_SIGN)
         self.estimator_max_grad_norm = cfg.estimator.max_grad_norm
         estimator_ids = {id(p) for p in actor.estimator.parameters()}
         self._estimator_params = list(actor.estimator.parameters())
@@ -142,6 +150,12 @@ class PriorPPO(PPO):
                 value_loss = (returns - values).pow(2).mean()
             loss = (surrogate + self.value_loss_coef * value_loss - self.entropy_coef * entropy
                     + self.estimator_loss_coef * estimator_terms["total"])
+            if self.symmetry_coef > 0:
+                mean = self.actor.output_distribution_params[0]
+                with autocast_context(self.device, self.precision):
+                    symmetry = self._symmetry_loss(obs, mean.detach(), dones)
+                loss = loss + self.symmetry_coef * symmetry
+                sums["symmetry"] += symmetry.item()
 
             self.optimizer.zero_grad()
             loss.backward()
@@ -162,6 +176,20 @@ class PriorPPO(PPO):
         stats["learning_rate"] = self.learning_rate
         stats["action_std"] = self.actor.output_std.mean().item()
         return stats
+
+    def _symmetry_loss(self, obs: TensorDict, mean: torch.Tensor, dones: torch.Tensor) -> torch.Tensor:
+        """MSE between M(π_mean(M o)) and π_mean(o) over the columns' steps past the warm-up (M: mirror).
+        Call after the estimator loss: the mirrored pass overwrites the actor's stored estimate."""
+        mirrored = {PROPRIO_HISTORY: obs[PROPRIO_HISTORY][..., self._proprio_perm] * self._proprio_sign,
+                    PHASE: mirror_phase(obs[PHASE])}
+        if self.actor.estimator.uses_depth:
+            mirrored[DEPTH_HISTORY] = obs[DEPTH_HISTORY].flip(-1)  # the camera sits on the sagittal plane
+        mirrored_obs = TensorDict(mirrored, batch_size=obs.batch_size, device=obs.device)
+        hidden = self.actor.estimator.initial_hidden(mean.shape[1], mean.device)
+        mirrored_mean = self.actor.mlp(self.actor.get_latent(mirrored_obs, hidden_state=hidden, dones=dones)).float()
+        back = mirrored_mean[..., self._leg_perm] * self._leg_sign
+        start = min(self.symmetry_warmup, mean.shape[0] // 2)  # columns shorter than the warm-up keep half
+        return (back - mean)[start:].pow(2).mean()
 
     def _adapt_learning_rate(self, old_params: tuple[torch.Tensor, ...], new_params: tuple[torch.Tensor, ...]) -> float:
         """rsl-rl's KL-adaptive schedule (single process); returns the mean KL of the mini-batch."""
