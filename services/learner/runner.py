@@ -389,14 +389,16 @@ class LearnerRunner:
                   f"| terrain {stats['terrain_level']:5.2f} | collect {stats['collection_s']:6.2f} s "
                   f"update {stats['update_s']:6.2f} s | est {losses.get('estimator/total', float('nan')):.4f} "
                   f"kl {losses.get('kl', float('nan')):.4f} lr {losses['learning_rate']:.1e} "
-                  f"std {losses['action_std']:.3f}", flush=True)
+                  f"std {losses['action_std']:.3f}"
+                  + (f" sym {losses['symmetry']:.4f}" if "symmetry" in losses else ""), flush=True)
         writer = self._tensorboard()
         if writer is not None:
             it = stats["iteration"]
             for name, value in stats["env_log"].items():
                 writer.add_scalar(name, value, it)
-            for name in ("surrogate", "value", "entropy"):
-                writer.add_scalar(f"loss/{name}", losses[name], it)
+            for name in ("surrogate", "value", "entropy", "symmetry"):
+                if name in losses:
+                    writer.add_scalar(f"loss/{name}", losses[name], it)
             for name, value in losses.items():
                 if name.startswith("estimator/"):
                     writer.add_scalar(name, value, it)

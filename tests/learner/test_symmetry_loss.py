@@ -42,3 +42,16 @@ def test_update_reports_the_mirror_loss_only_when_on():
         assert ("symmetry" in stats) is expected
         if expected:
             assert stats["symmetry"] > 0
+
+
+def test_training_logs_the_mirror_loss(tmp_path, capsys):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    runner = small_runner(num_envs=4, depth=False, symmetry_coef=0.5, save_interval=100)
+    runner.out_dir, runner.print_progress = tmp_path, True
+    runner.learn(2)
+    runner.close()
+    assert " sym " in capsys.readouterr().out
+    events = EventAccumulator(str(tmp_path / "tensorboard"))
+    events.Reload()
+    assert len(events.Scalars("loss/symmetry")) == 2
