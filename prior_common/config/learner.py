@@ -61,10 +61,11 @@ class LearnerConfig(BaseModel):
     use_clipped_value_loss: bool = Field(default=True, description="PPO2-style clipped value loss")
     symmetry_coef: float = Field(
         default=0.0, ge=0, description="weight of the mirror loss: MSE between the action mean of the mirrored "
-        "observation history, mirrored back, and the action mean (prior_common/robot/symmetry.py); 0 = off")
-    symmetry_warmup_steps: int = Field(
-        default=8, ge=0, description="first steps of each rollout column left out of the mirror loss: the mirrored "
-        "pass starts its GRU from zero, the original from the stored state")
+        "observation history, mirrored back, and the action mean, both from a zero GRU state "
+        "(prior_common/robot/symmetry.py); 0 = off")
+    symmetry_columns: float = Field(
+        default=0.25, gt=0, le=1, description="share of each mini-batch's env columns the mirror loss runs on: two "
+        "more passes over them (one without gradient), ≈ +75 % update time at 1.0 and ≈ +33 % at 0.25 (flat-blind, 384 envs)")
 
     # Networks
     actor_hidden_dims: list[int] = Field(default=[512, 256, 128], description="actor MLP on [o_t, e_t, phase] (209-D)")

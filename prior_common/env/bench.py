@@ -149,7 +149,7 @@ def run_sim_bench(cfg: PriorConfig, num_envs: int, seconds: float, threads: int,
                   log=None, action_noise: float = 0.2) -> dict:
     """`seconds` of timing per loop, split into `rounds` interleaved rounds; rates are medians.
     All three loops move the leg targets by action_noise · N(0, 1) actions: 0.2 makes the robots fall
-    every ~2 s (env resets ≈ 10× as often as in training past its first minutes), 0 holds the
+    every ~2 s (env resets ≈ 5× as often as in training once a policy walks), 0 holds the
     default pose (time-outs only: the steady state of a policy that walks)."""
     cfg = cfg.model_copy(deep=True)
     cfg.sensors.depth.enabled = True

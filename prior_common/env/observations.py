@@ -87,7 +87,7 @@ def gaussian_quantiles(bits: int = 16) -> np.ndarray:
 
 def standard_normal_f32(shape, rng: np.random.Generator) -> np.ndarray:
     """Independent N(0, 1) draws in float32 by inverse transform on a 16-bit uniform: each value is a
-    random quantile of 65,536 (tails cut at ±4.4σ). Six times cheaper than rng.standard_normal per
+    random quantile of 65,536 (tails cut at ±4.3σ). Six times cheaper than rng.standard_normal per
     pixel, which made this the largest cost of the env step after physics."""
     table = gaussian_quantiles()
     return np.take(table, rng.integers(0, table.size, shape, dtype=np.uint16))

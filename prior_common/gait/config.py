@@ -129,7 +129,8 @@ class GaitConfig(_Strict):
     stride_speed_calibration: bool = Field(
         default=False, description="pick the reference whose stride, played on the robot's legs, moves the base at "
         "the commanded speed (calibration.py); off: the templates' Froude-scaled nominal speeds, ~10 % faster than "
-        "their strides on the Z1")
+        "their strides on the Z1. The map is measured on forward strides and applied to the gait speed s, "
+        "lateral and yaw commands included")
     calibration_bridge_speed: float = Field(
         default=0.2, gt=0, description="m/s; below it the calibrated map runs linearly to v_th (the commands' "
         "min_speed: slower walking commands are zeroed)")

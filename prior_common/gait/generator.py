@@ -142,7 +142,11 @@ class GaitGenerator:
         theta_dot = mix(sample(self._theta_dot, lo), sample(self._theta_dot, hi))
         self._add_turn_offsets(theta, theta_dot, phase, commands, lo, a, period)
 
-        mu = self._mu[lo] + a2 * wrap_phase(self._mu[hi] - self._mu[lo])
+        # Standing's windows (σ = 0.5) cover the whole cycle wherever they are centred; blending from its
+        # μ = (0.5, 0.5) would move the two feet's windows by different amounts, so they would not be
+        # half a cycle apart (the gait not mirror-symmetric) between v_th and the slowest walk.
+        mu_lo = np.where((lo == 0)[:, None], self._mu[hi], self._mu[lo])
+        mu = mu_lo + a2 * wrap_phase(self._mu[hi] - mu_lo)
         sigma = mix(self._sigma[lo], self._sigma[hi])
         dist = np.abs(wrap_phase(phase[:, None] - mu))  # (N, 2) in [0, 0.5]
         contact = (dist <= sigma).astype(float)

@@ -58,7 +58,7 @@ class PriorPPO(PPO):
         self.policy = policy
         self.precision = cfg.precision
         self.estimator_loss_coef = cfg.estimator.loss_coef
-        self.symmetry_coef, self.symmetry_warmup = cfg.symmetry_coef, cfg.symmetry_warmup_steps
+        self.symmetry_coef, self.symmetry_columns = cfg.symmetry_coef, cfg.symmetry_columns
         as_tensor = lambda x, dtype=torch.float32: torch.as_tensor(x, dtype=dtype, device=device)  # noqa: E731
         self._proprio_perm, self._proprio_sign = as_tensor(symmetry.PROPRIO_PERM, torch.long), as_tensor(
             symmetry.PROPRIO_SIGN)
@@ -151,11 +151,10 @@ class PriorPPO(PPO):
             loss = (surrogate + self.value_loss_coef * value_loss - self.entropy_coef * entropy
                     + self.estimator_loss_coef * estimator_terms["total"])
             if self.symmetry_coef > 0:
-                mean = self.actor.output_distribution_params[0]
                 with autocast_context(self.device, self.precision):
-                    symmetry = self._symmetry_loss(obs, mean.detach(), dones)
-                loss = loss + self.symmetry_coef * symmetry
-                sums["symmetry"] += symmetry.item()
+                    mirror_loss = self._symmetry_loss(obs, dones)
+                loss = loss + self.symmetry_coef * mirror_loss
+                sums["symmetry"] += mirror_loss.item()
 
             self.optimizer.zero_grad()
             loss.backward()
@@ -177,19 +176,29 @@ class PriorPPO(PPO):
         stats["action_std"] = self.actor.output_std.mean().item()
         return stats
 
-    def _symmetry_loss(self, obs: TensorDict, mean: torch.Tensor, dones: torch.Tensor) -> torch.Tensor:
-        """MSE between M(π_mean(M o)) and π_mean(o) over the columns' steps past the warm-up (M: mirror).
-        Call after the estimator loss: the mirrored pass overwrites the actor's stored estimate."""
+    def mirror_observations(self, obs: TensorDict) -> TensorDict:
+        """The actor inputs of the mirrored robot: proprio history through the mirror map, phase half a
+        cycle on, depth flipped left-right (the camera sits on the sagittal plane)."""
         mirrored = {PROPRIO_HISTORY: obs[PROPRIO_HISTORY][..., self._proprio_perm] * self._proprio_sign,
                     PHASE: mirror_phase(obs[PHASE])}
         if self.actor.estimator.uses_depth:
-            mirrored[DEPTH_HISTORY] = obs[DEPTH_HISTORY].flip(-1)  # the camera sits on the sagittal plane
-        mirrored_obs = TensorDict(mirrored, batch_size=obs.batch_size, device=obs.device)
-        hidden = self.actor.estimator.initial_hidden(mean.shape[1], mean.device)
-        mirrored_mean = self.actor.mlp(self.actor.get_latent(mirrored_obs, hidden_state=hidden, dones=dones)).float()
-        back = mirrored_mean[..., self._leg_perm] * self._leg_sign
-        start = min(self.symmetry_warmup, mean.shape[0] // 2)  # columns shorter than the warm-up keep half
-        return (back - mean)[start:].pow(2).mean()
+            mirrored[DEPTH_HISTORY] = obs[DEPTH_HISTORY].flip(-1)
+        return TensorDict(mirrored, batch_size=obs.batch_size, device=obs.device)
+
+    def _symmetry_loss(self, obs: TensorDict, dones: torch.Tensor) -> torch.Tensor:
+        """MSE between M(π_mean(M o)) and π_mean(o) over a share of the mini-batch's rollout columns
+        (M: mirror; learner.symmetry_columns, for the update time). Both passes start
+        their GRU from zero: the stored state belongs to the unmirrored stream, and a target from it
+        would pay the mirrored pass for ignoring what the GRU remembers. Call after the estimator
+        loss: these passes overwrite the actor's stored estimate."""
+        columns = max(1, round(obs.batch_size[1] * self.symmetry_columns))  # the mini-batch's columns are shuffled
+        obs, dones = obs[:, :columns], dones[:, :columns]
+        hidden = self.actor.estimator.initial_hidden(columns, self.device)
+        with torch.no_grad():
+            target = self.actor.mlp(self.actor.get_latent(obs, hidden_state=hidden, dones=dones)).float()
+        mirrored = self.actor.mlp(self.actor.get_latent(self.mirror_observations(obs), hidden_state=hidden,
+                                                        dones=dones)).float()
+        return (mirrored[..., self._leg_perm] * self._leg_sign - target).pow(2).mean()
 
     def _adapt_learning_rate(self, old_params: tuple[torch.Tensor, ...], new_params: tuple[torch.Tensor, ...]) -> float:
         """rsl-rl's KL-adaptive schedule (single process); returns the mean KL of the mini-batch."""

@@ -1,6 +1,7 @@
 """Observation helpers: the depth noise model of the paper's Table II, and the batched rotations."""
 
 import numpy as np
+import pytest
 
 from prior_common.env import observations as O
 
@@ -46,4 +47,5 @@ def test_table_gaussian_is_standard_normal_and_independent():
     for z, p in ((1.0, 0.8413), (2.0, 0.9772), (-1.5, 0.0668)):  # the CDF at a few points
         assert abs((x < z).mean() - p) < 0.002
     assert abs(np.corrcoef(x[:, :-1].ravel(), x[:, 1:].ravel())[0, 1]) < 0.005  # neighbouring pixels
-    assert abs(np.abs(x).max() - 4.4) < 0.2  # the tails are cut at the last quantile
+    assert np.abs(x).max() == pytest.approx(float(O.gaussian_quantiles().max()), abs=1e-6)  # cut at the last quantile
+    assert 4.2 < O.gaussian_quantiles().max() < 4.4

@@ -1,6 +1,9 @@
-"""The mirror loss: M(π(M o)) against π(o) on rollout columns; it trains and shows in the update stats."""
+"""The mirror loss: M(π(M o)) against π(o) on rollout columns; it trains and shows in the update stats;
+the learner's mirrored observations are what the mirrored robot observes."""
 
 import torch
+
+from prior_common.robot import symmetry as S
 
 from .helpers import collect, small_runner
 
@@ -11,21 +14,15 @@ def _batch(runner):
     return next(runner.alg.storage.recurrent_mini_batch_generator(1, 1))
 
 
-def _mean(runner, batch):
-    runner.actor(batch.observations, hidden_state=batch.hidden_states[0], dones=batch.dones, stochastic_output=True)
-    return runner.actor.output_distribution_params[0]
-
-
 def test_mirror_loss_falls_when_minimised_on_a_fixed_batch():
     torch.manual_seed(0)
-    runner = small_runner(num_envs=6, depth=True, symmetry_coef=1.0, symmetry_warmup_steps=2)
+    runner = small_runner(num_envs=6, depth=True, symmetry_coef=1.0)
     batch = _batch(runner)
     alg = runner.alg
     optimiser = torch.optim.Adam(runner.actor.parameters(), lr=3e-3)
     losses = []
     for _ in range(40):
-        mean = _mean(runner, batch).detach()
-        loss = alg._symmetry_loss(batch.observations, mean, batch.dones)
+        loss = alg._symmetry_loss(batch.observations, batch.dones)
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()
@@ -55,3 +52,40 @@ def test_training_logs_the_mirror_loss(tmp_path, capsys):
     events = EventAccumulator(str(tmp_path / "tensorboard"))
     events.Reload()
     assert len(events.Scalars("loss/symmetry")) == 2
+
+
+def test_learner_mirrors_observations_as_the_mirrored_robot_sees_them():
+    """Two envs in mirrored states (phase half a cycle apart, on a plane, no randomisation or noise):
+    mirror_observations of env 0's actor input is env 1's, proprio history, phase and depth."""
+    import numpy as np
+
+    from prior_common.env import LocomotionEnv
+    from services.learner.obs_layout import DEPTH_HISTORY, PHASE, PROPRIO_HISTORY
+    from services.learner.policy import InferencePolicy
+    from tests.robot.test_symmetry import mirrored_pair_config, mirror_state
+
+    env = LocomotionEnv(mirrored_pair_config(depth=True), num_envs=2, num_threads=1, seed=0)
+    env.reset()
+    env.qvel[0, :6] = (0.3, 0.2, 0.0, 0.2, -0.1, 0.4)
+    roll = 0.2  # a rolled camera sees the plane tilted: the depth flip has something to get wrong
+    env.qpos[0, 3:7] = (np.cos(roll / 2), np.sin(roll / 2), 0.0, 0.0)
+    env.commands[0] = (0.4, 0.15, -0.3)
+    env.batch.forward(np.array([0]))
+    mirror_state(env, 0, 1)
+    env.gait.reset(np.array([1]), phase=0.5, commands=env.commands[1:2])
+    runner = small_runner(num_envs=2, depth=True, symmetry_coef=1.0)
+    policy = InferencePolicy(runner.actor, 2)
+    rng = np.random.default_rng(2)
+    for _ in range(3):
+        policy.inputs(env.get_observations())
+        a = 0.3 * rng.standard_normal(12)
+        env.step(np.stack([a, a[S.LEG_PERM] * S.LEG_SIGN]))
+        env.commands[1] = env.commands[0] * S.COMMAND_SIGN
+    inputs = policy.inputs(env.get_observations())
+    mirrored = runner.alg.mirror_observations(inputs[0:1])
+    # the newest 3 frames: older ones repeat the observation of the reset, taken before the states were set
+    torch.testing.assert_close(mirrored[PROPRIO_HISTORY][0, -3:], inputs[PROPRIO_HISTORY][1, -3:], atol=1e-4, rtol=0)
+    torch.testing.assert_close(mirrored[PHASE][0], inputs[PHASE][1], atol=1e-6, rtol=0)
+    depth = inputs[DEPTH_HISTORY].float()
+    assert (depth[0] - depth[0].flip(-1)).abs().max() > 0.05  # not left-right symmetric by itself
+    torch.testing.assert_close(mirrored[DEPTH_HISTORY][0].float(), depth[1], atol=0.02, rtol=0)
