@@ -144,3 +144,15 @@ def test_window_velocity_error_sees_the_mean_motion_not_the_instant():
 
     s = evaluate(env, slide).summary()
     assert s["mean_vel_error_1s"] < 0.05 and s["mean_vel_error"] > 0.3
+
+
+def test_yaw_rate_bias_is_signed_and_bounded_by_the_error():
+    """A robot that stands still under a left-turn command of 0.3 rad/s turns 0.3 rad/s too little: the
+    bias reads −0.3 (signed), the unsigned error 0.3; a command of 0 reads no bias."""
+    cfg = blind_config()
+    stand = lambda obs: np.zeros((2, 12), np.float32)  # noqa: E731
+    for wz in (0.3, -0.3, 0.0):
+        env, _, _ = make_tile_env(cfg, [("plane", 0)], 2, command=(0.5, 0.0, wz), seconds=2.0, noise=False)
+        s = evaluate(env, stand).summary()
+        assert s["mean_yaw_rate_bias"] == pytest.approx(-wz, abs=0.03)
+        assert s["mean_yaw_rate_error"] >= abs(s["mean_yaw_rate_bias"]) - 1e-9

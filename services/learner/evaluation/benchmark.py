@@ -43,7 +43,8 @@ success_rate, fall_rate (share of episodes ending in a failure termination), mea
 control step, the training reward incl. all terms), mean_return (per episode), mean_vel_error
 (mean |v_xy − v_cmd_xy| in m/s, base frame, per control step), mean_vel_error_1s (the same with v the
 base's mean velocity over consecutive 1 s windows, heading frame: tracking without the within-stride
-swing of the base), mean_yaw_rate_error (rad/s), mean_progress (the largest
+swing of the base), mean_yaw_rate_error (rad/s), mean_yaw_rate_bias (the signed mean of ω_z − ω_z,cmd, rad/s:
+a turning bias, which the stride's yaw swing averages out of), mean_progress (the largest
 distance of the success measure reached, m), and gait quality:
 - joint_rmse: RMS over joints and steps of q − θ_d (rad), θ_d the gait generator's reference;
 - foot_slip: mean horizontal speed of feet in contact (m/s);
@@ -214,6 +215,7 @@ class EpisodeRecords:
     alive_steps: np.ndarray
     vel_error: np.ndarray
     yaw_error: np.ndarray
+    yaw_bias: np.ndarray  # Σ (ω_z − ω_z,cmd), signed
     joint_sq: np.ndarray  # Σ over steps and joints of (q − θ_d)²
     slip: np.ndarray
     slip_count: np.ndarray
@@ -257,6 +259,7 @@ class EpisodeRecords:
             "mean_vel_error": ratio(self.vel_error, self.alive_steps),
             "mean_vel_error_1s": ratio(self.window_error, self.windows),
             "mean_yaw_rate_error": ratio(self.yaw_error, self.alive_steps),
+            "mean_yaw_rate_bias": ratio(self.yaw_bias, self.alive_steps),
             "mean_progress": float(self.progress[m].mean()),
             "mean_episode_s": float(self.steps[m].mean() * self.dt),
             "joint_rmse": None if joint is None else math.sqrt(joint),
@@ -296,7 +299,7 @@ def evaluate(env, policy_fn: PolicyFn, steps: int | None = None, plane_distance:
 
     z = lambda dtype=float: np.zeros(n, dtype=dtype)  # noqa: E731
     rec = EpisodeRecords(kinds=kinds, levels=levels, reached=z(bool), fell=z(bool), steps=z(np.int64), reward=z(),
-                         progress=z(), alive_steps=z(np.int64), vel_error=z(), yaw_error=z(), joint_sq=z(), slip=z(),
+                         progress=z(), alive_steps=z(np.int64), vel_error=z(), yaw_error=z(), yaw_bias=z(), joint_sq=z(), slip=z(),
                          slip_count=z(np.int64), clearance=z(), swings=z(np.int64), energy=z(), path=z(),
                          action_rate=z(), action_count=z(np.int64), window_error=z(), windows=z(np.int64),
                          robot_mass=float(env.model.body_mass[env.idx.leg_body_ids].sum()), dt=dt)
@@ -347,6 +350,7 @@ def evaluate(env, policy_fn: PolicyFn, steps: int | None = None, plane_distance:
                 window_xy[full], window_steps[full] = xy[full], 0
             rec.vel_error[alive] += np.linalg.norm(lin[:, :2] - env.commands[:, :2], axis=1)[alive]
             rec.yaw_error[alive] += np.abs(qvel[:, 5] - env.commands[:, 2])[alive]
+            rec.yaw_bias[alive] += (qvel[:, 5] - env.commands[:, 2])[alive]
             rec.joint_sq[alive] += np.sum((qpos[:, leg_q] - env.gait.theta_d) ** 2, axis=1)[alive]
             feet = env._foot_positions()
             contact = env._foot_contact()[0]
