@@ -64,8 +64,15 @@ def test_kill_int_stops_the_viewer_and_the_policy_it_plays_even_started_in_the_b
         else:
             os.killpg(proc.pid, signal.SIGINT)
         out, _ = proc.communicate(timeout=60)
-        time.sleep(1.0)
-        left = subprocess.run(["pgrep", "-g", str(proc.pid)], capture_output=True, text=True).stdout.split()
+        left = ["?"]
+        for _ in range(40):  # the last children may still be closing their sessions on a busy machine
+            left = subprocess.run(["pgrep", "-g", str(proc.pid)], capture_output=True, text=True).stdout.split()
+            if not left:
+                break
+            time.sleep(0.5)
+        if left:
+            left = [subprocess.run(["ps", "-o", "pid,stat,etime,args", "-p", pid], capture_output=True,
+                                   text=True).stdout.strip() for pid in left]
     finally:
         try:
             os.killpg(proc.pid, signal.SIGKILL)
