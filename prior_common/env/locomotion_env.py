@@ -56,8 +56,7 @@ class LocomotionEnv:
         self.randomizer = DomainRandomizer(cfg.randomization, b, self.model, self.idx, self.rng)
         self.gait = GaitGenerator(None, cfg.gait, n, self.dt)
         if cfg.gait.stride_speed_calibration:
-            self.gait.set_speed_map(*speed_map(self.gait, self.model, self.idx.leg_qpos_adr, self.idx.foot_geoms,
-                                               self.idx.base_body, cfg.gait.calibration_bridge_speed))
+            self.gait.set_speed_map(*speed_map(self.gait, self.model, cfg.gait.calibration_bridge_speed))
         self.terms = {k: t for k, t in cfg.rewards.terms.items() if t.weight != 0.0}
 
         m = self.model

@@ -21,27 +21,33 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from prior_common.robot import constants as C
+
 PHASE_SAMPLES = 200
 
 
-def stride_speed(generator, model: mujoco.MjModel, leg_qpos_adr: np.ndarray, foot_geoms: np.ndarray,
-                 base_body: int, speeds: np.ndarray, *, warped: bool = False) -> np.ndarray:
-    """Base speed (m/s) implied by the reference at each forward speed in `speeds` (K,).
+def _robot_parts(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray, int]:
+    """(leg qpos addresses, foot geoms, base body) of the Z1 in `model` (the robot alone or an env's scene)."""
+    legs = np.array([model.jnt_qposadr[model.joint(name).id] for name in C.LEG_JOINT_NAMES])
+    feet = np.array([model.geom(f"{side}_foot_geom").id for side in ("left", "right")])
+    return legs, feet, model.body(C.BASE_BODY).id
 
-    `warped` evaluates the generator as the env does (its speed map applied); by default the raw
-    gait speed s selects the templates."""
+
+def stride_speed(generator, model: mujoco.MjModel, speeds: np.ndarray) -> np.ndarray:
+    """Base speed (m/s) implied by the generator's reference (its speed map included, if set) at each
+    forward command speed in `speeds` (K,)."""
+    legs, feet_geoms, base = _robot_parts(model)
     data = mujoco.MjData(model)
     phase = np.arange(PHASE_SAMPLES) / PHASE_SAMPLES
     out = np.zeros(len(speeds))
     for i, s in enumerate(np.asarray(speeds, float)):
-        commands = np.tile([s, 0.0, 0.0], (PHASE_SAMPLES, 1))
-        ref = generator.evaluate(phase, commands, warp=warped)
-        feet = np.zeros((PHASE_SAMPLES, len(foot_geoms)))
+        ref = generator.evaluate(phase, np.tile([s, 0.0, 0.0], (PHASE_SAMPLES, 1)))
+        feet = np.zeros((PHASE_SAMPLES, len(feet_geoms)))
         for k in range(PHASE_SAMPLES):
             data.qpos[:] = model.qpos0
-            data.qpos[leg_qpos_adr] = ref["theta_d"][k]
+            data.qpos[legs] = ref["theta_d"][k]
             mujoco.mj_kinematics(model, data)
-            feet[k] = data.geom_xpos[foot_geoms, 0] - data.xpos[base_body, 0]
+            feet[k] = data.geom_xpos[feet_geoms, 0] - data.xpos[base, 0]
         # central difference over the periodic cycle: d(x)/dφ / T
         velocity = (np.roll(feet, -1, 0) - np.roll(feet, 1, 0)) * PHASE_SAMPLES / 2 / ref["period"][:, None]
         stance = ref["contact_ref"] > 0.5
@@ -49,14 +55,16 @@ def stride_speed(generator, model: mujoco.MjModel, leg_qpos_adr: np.ndarray, foo
     return out
 
 
-def speed_map(generator, model: mujoco.MjModel, leg_qpos_adr: np.ndarray, foot_geoms: np.ndarray,
-              base_body: int, bridge_speed: float, num: int = 64) -> tuple[np.ndarray, np.ndarray]:
+def speed_map(generator, model: mujoco.MjModel, bridge_speed: float, num: int = 64) -> tuple[np.ndarray, np.ndarray]:
     """(command speeds, gait speeds), both increasing, for `np.interp`: the gait speed whose
-    stride moves the base at the command speed; linear from (v_th, v_th) to `bridge_speed`."""
+    stride moves the base at the command speed; linear from (v_th, v_th) to `bridge_speed`.
+    Measured on the raw templates: call it before the generator's set_speed_map."""
+    if generator.calibrated:
+        raise ValueError("speed_map measures the raw templates: this generator already has a speed map")
     v_th = generator.cfg.v_th
     top = float(generator.anchors[-1])
     gait = np.linspace(v_th, top, num)
-    implied = np.maximum.accumulate(stride_speed(generator, model, leg_qpos_adr, foot_geoms, base_body, gait))
+    implied = np.maximum.accumulate(stride_speed(generator, model, gait))
     if bridge_speed <= v_th or bridge_speed >= implied[-1]:
         raise ValueError(f"gait.calibration_bridge_speed {bridge_speed} must lie in (v_th {v_th}, the fastest "
                          f"stride speed {implied[-1]:.3f})")
@@ -68,27 +76,17 @@ def speed_map(generator, model: mujoco.MjModel, leg_qpos_adr: np.ndarray, foot_g
     return commands[keep], gaits[keep]
 
 
-def robot_stride_inputs(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray, int]:
-    """(leg_qpos_adr, foot_geoms, base_body) of the Z1 by name, for a model without an env index."""
-    from prior_common.robot import constants as C
-
-    legs = np.array([model.jnt_qposadr[model.joint(name).id] for name in C.LEG_JOINT_NAMES])
-    feet = np.array([model.geom(f"{side}_foot_geom").id for side in ("left", "right")])
-    return legs, feet, model.body(C.BASE_BODY).id
-
-
 def stride_report(cfg, speeds=(0.2, 0.3, 0.4, 0.5, 0.6, 0.8, 1.0)) -> dict:
     """`prior gait stride`: the stride speed of the raw and the calibrated reference per command speed."""
     from prior_common.gait.generator import GaitGenerator
     from prior_common.robot.z1 import build_model
 
     model = build_model()
-    inputs = robot_stride_inputs(model)
     gen = GaitGenerator(None, cfg, num_envs=1, dt=0.02)
     speeds = np.asarray(speeds, float)
-    raw = stride_speed(gen, model, *inputs, speeds)
-    gen.set_speed_map(*speed_map(gen, model, *inputs, cfg.calibration_bridge_speed))
-    calibrated = stride_speed(gen, model, *inputs, speeds, warped=True)
+    raw = stride_speed(gen, model, speeds)
+    gen.set_speed_map(*speed_map(gen, model, cfg.calibration_bridge_speed))
+    calibrated = stride_speed(gen, model, speeds)
     return {"command_mps": speeds.round(3).tolist(), "stride_raw_mps": raw.round(3).tolist(),
             "stride_calibrated_mps": calibrated.round(3).tolist(),
             "gait_speed_calibrated_mps": gen.warp(speeds).round(3).tolist(),

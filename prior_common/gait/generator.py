@@ -86,6 +86,7 @@ class GaitGenerator:
                        + (self.cfg.yaw_speed_scale_m * c[:, 2]) ** 2)
 
     anchors = property(lambda self: self._anchor)
+    calibrated = property(lambda self: self._speed_map is not None)
 
     def set_speed_map(self, command_speeds: np.ndarray, gait_speeds: np.ndarray) -> None:
         """Gait speed = interp(s, command_speeds, gait_speeds) above v_th from now on (calibration.py)."""
@@ -102,11 +103,9 @@ class GaitGenerator:
             return s
         return np.where(s > self.cfg.v_th, np.interp(s, *self._speed_map), s)
 
-    def blend(self, commands: np.ndarray, warp: bool = True):
+    def blend(self, commands: np.ndarray):
         """(l, u, α, s): neighbouring template indices (0 = stand), blend factor, gait speed."""
-        s = self.speed_of(commands)
-        if warp:
-            s = self.warp(s)
+        s = self.warp(self.speed_of(commands))
         last = len(self._anchor) - 1
         lo = np.clip(np.searchsorted(self._anchor, s, side="right") - 1, 0, last)
         hi = np.minimum(lo + 1, last)
@@ -118,12 +117,11 @@ class GaitGenerator:
         lo, hi, a, _ = self.blend(commands)
         return (1 - a) * self._period[lo] + a * self._period[hi]
 
-    def evaluate(self, phase: np.ndarray, commands: np.ndarray, warp: bool = True) -> dict[str, np.ndarray]:
-        """Reference at given phases (N,) and commands (N, 3); no state is touched. `warp=False`
-        ignores the speed map (the raw templates, for calibration)."""
+    def evaluate(self, phase: np.ndarray, commands: np.ndarray) -> dict[str, np.ndarray]:
+        """Reference at given phases (N,) and commands (N, 3); no state is touched."""
         phase = np.mod(np.asarray(phase, float), 1.0)
         commands = np.asarray(commands, float).reshape(-1, 3)
-        lo, hi, a, s = self.blend(commands, warp)
+        lo, hi, a, s = self.blend(commands)
         period = (1 - a) * self._period[lo] + a * self._period[hi]
 
         x = phase * self._num_phase

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from prior_common.config import config_from_dict, load_preset
+from prior_common.config import load_preset
 from prior_common.env import LocomotionEnv
 from prior_common.gait.calibration import speed_map, stride_speed
 from prior_common.gait.config import GaitConfig
@@ -12,23 +12,19 @@ from prior_common.gait.generator import GaitGenerator
 
 @pytest.fixture(scope="module")
 def robot():
-    """The env's model and indices (terrain included: calibration runs on what the env steps)."""
-    cfg = config_from_dict(dict(load_preset("flat-blind").model_dump(mode="json"), name="calibration test"), "test")
-    env = LocomotionEnv(cfg, num_envs=2, num_threads=1, seed=0)
-    return env.model, env.idx
+    """The model the env steps (the robot on a plane tile): calibration reads the robot's parts from it."""
+    return LocomotionEnv(load_preset("flat-blind"), num_envs=2, num_threads=1, seed=0).model
 
 
-def _generator(robot, calibrate: bool, bridge: float = 0.2) -> GaitGenerator:
-    model, idx = robot
+def _generator(model, calibrate: bool, bridge: float = 0.2) -> GaitGenerator:
     gen = GaitGenerator(None, GaitConfig(), num_envs=3, dt=0.02)
     if calibrate:
-        gen.set_speed_map(*speed_map(gen, model, idx.leg_qpos_adr, idx.foot_geoms, idx.base_body, bridge))
+        gen.set_speed_map(*speed_map(gen, model, bridge))
     return gen
 
 
-def _implied(gen, robot, speeds):
-    model, idx = robot
-    return stride_speed(gen, model, idx.leg_qpos_adr, idx.foot_geoms, idx.base_body, np.asarray(speeds), warped=True)
+def _implied(gen, model, speeds):
+    return stride_speed(gen, model, speeds)
 
 
 def test_uncalibrated_reference_strides_slower_than_commanded(robot):
@@ -66,10 +62,11 @@ def test_env_applies_the_preset_flag(robot):
 
 
 def test_bad_speed_maps_and_bridges_are_rejected(robot):
-    model, idx = robot
     gen = GaitGenerator(None, GaitConfig(), num_envs=1, dt=0.02)
     with pytest.raises(ValueError, match="bridge_speed"):
-        speed_map(gen, model, idx.leg_qpos_adr, idx.foot_geoms, idx.base_body, bridge_speed=0.05)
+        speed_map(gen, robot, bridge_speed=0.05)
+    with pytest.raises(ValueError, match="already has a speed map"):
+        speed_map(_generator(robot, True), robot, bridge_speed=0.2)
     with pytest.raises(ValueError, match="increasing"):
         gen.set_speed_map(np.array([0.1, 0.1]), np.array([0.1, 0.2]))
 
