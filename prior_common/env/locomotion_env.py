@@ -98,6 +98,7 @@ class LocomotionEnv:
         self._obs: dict[str, np.ndarray] = {}
         self._first_reset = True
         self._step_heights = None  # (base, feet, scan) terrain heights of the current step's evaluation
+        self._step_kinematics = None  # and its base and leg kinematics
 
     # ---- public API -----------------------------------------------------------------------
 
@@ -205,7 +206,7 @@ class LocomotionEnv:
         if done_ids.size:
             self.reset_ids(done_ids)
         self._obs = self._observe(done_ids)
-        self._step_heights = None
+        self._step_heights = self._step_kinematics = None
         info = {"log": log, "time_outs": timed_out & ~failed, "episode_return_done": finished_returns}
         return self._obs, reward.astype(np.float32), failed, timed_out & ~failed, info
 
@@ -242,9 +243,11 @@ class LocomotionEnv:
         rot = self.xmat[ids][:, self.idx.foot_bodies].reshape(-1, 2, 3, 3)
         return xp + rot @ self.sole_offset
 
-    def _terrain_heights(self, ids: np.ndarray | None = None):
+    def _terrain_heights(self, ids: np.ndarray | None = None, feet: np.ndarray | None = None):
         """Terrain height (exact, from the tile's boxes) under the base (n,), the soles (n, 2) and
-        the yaw-aligned height-scan points (n, P) of envs ids (default all)."""
+        the yaw-aligned height-scan points (n, P) of envs ids (default all); feet: their sole
+        positions if already computed."""
+        feet = self._foot_positions(ids) if feet is None else feet
         ids = slice(None) if ids is None else ids
         qpos = self.qpos[ids]
         base = qpos[:, :3]
@@ -252,7 +255,7 @@ class LocomotionEnv:
         c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
         px, py = self.scan_points[:, 0][None], self.scan_points[:, 1][None]
         scan_xy = np.stack([base[:, :1] + c * px - s * py, base[:, 1:2] + s * px + c * py], axis=-1)
-        xy = np.concatenate([base[:, None, :2], self._foot_positions(ids)[:, :, :2], scan_xy], axis=1)  # (n, 3+P, 2)
+        xy = np.concatenate([base[:, None, :2], feet[:, :, :2], scan_xy], axis=1)  # (n, 3+P, 2)
         h = self.heights(self.tile[ids, 0] * self.grid.cols + self.tile[ids, 1], xy)
         return h[:, 0], h[:, 1:3], h[:, 3:]
 
@@ -296,8 +299,9 @@ class LocomotionEnv:
         rows, cols = self.cfg.sensors.depth.crop
         return self.sensordata[:, self.idx.depth_adr:self.idx.depth_adr + rows * cols].reshape(-1, rows, cols).copy()
 
-    def _kinematics(self):
-        qpos, qvel = self.qpos, self.qvel
+    def _kinematics(self, ids: np.ndarray | None = None):
+        ids = slice(None) if ids is None else ids
+        qpos, qvel = self.qpos[ids], self.qvel[ids]
         quat = qpos[:, 3:7]
         lin = O.quat_rotate_inverse(quat, qvel[:, :3])  # free joint: world linear velocity
         ang = qvel[:, 3:6].copy()  # free joint: body-frame angular velocity
@@ -309,12 +313,15 @@ class LocomotionEnv:
     def _observe(self, reset_ids: np.ndarray | None = None, peek: bool = False) -> dict[str, np.ndarray]:
         """Observations of every env. Inside step the terrain heights of this step's evaluation are
         reused, except for the envs just reset (reset_ids); peek: see _depth."""
-        quat, lin, ang, gravity, q, qd = self._kinematics()
         if self._step_heights is None or reset_ids is None:
+            quat, lin, ang, gravity, q, qd = self._kinematics()
             base_h, _, scan_h = self._terrain_heights()
         else:
+            quat, lin, ang, gravity, q, qd = (k.copy() for k in self._step_kinematics)
             base_h, _, scan_h = (h.copy() for h in self._step_heights)
             if reset_ids.size:
+                for whole, part in zip((quat, lin, ang, gravity, q, qd), self._kinematics(reset_ids)):
+                    whole[reset_ids] = part
                 base_h[reset_ids], _, scan_h[reset_ids] = self._terrain_heights(reset_ids)
         clean = O.proprio(ang, gravity, self.commands, q - self.default_leg_q, qd, self.actions)
         noisy = clean
@@ -354,10 +361,10 @@ class LocomotionEnv:
 
     def _evaluate(self):
         cfg = self.cfg
-        quat, lin, ang, gravity, q, qd = self._kinematics()
-        self._step_heights = self._terrain_heights()
-        base_h, feet_h, _ = self._step_heights
+        self._step_kinematics = quat, lin, ang, gravity, q, qd = self._kinematics()
         feet = self._foot_positions()
+        self._step_heights = self._terrain_heights(feet=feet)
+        base_h, feet_h, _ = self._step_heights
         contact, force = self._foot_contact()
         self.air_time += self.dt
         first = contact & ~self.was_contact
@@ -400,7 +407,9 @@ class LocomotionEnv:
         return state, failed, reasons, timed_out
 
     def _log(self, parts, reasons, failed, done_ids, base_lin_vel) -> dict[str, float]:
-        log = {f"reward/{k}": float(v.mean()) for k, v in parts.items()}
+        names = list(parts)  # one reduction for all terms: this runs every step
+        means = np.stack([parts[k] for k in names]).mean(axis=1) if names else ()
+        log = {f"reward/{k}": float(m) for k, m in zip(names, means)}
         log["terrain/level"] = self.curriculum.mean_level()
         for kind, level in self.curriculum.mean_level_per_type().items():
             log[f"terrain/level/{kind}"] = level
