@@ -2,7 +2,8 @@
 (services/learner/policies/NAME.pt + NAME.png curves + NAME.json record).
 
 The shipped file keeps the actor and critic weights, the config and the iteration; the
-optimiser state is dropped (a shipped policy is a starting point, not a run to resume)."""
+optimiser state is dropped (a shipped policy is a starting point, not a run to resume). Given
+several checkpoints of the run, it ships their weight average (checkpoint.average_checkpoints)."""
 
 from __future__ import annotations
 
@@ -15,8 +16,9 @@ from pathlib import Path
 def register(sub) -> None:
     p = sub.add_parser("ship", help="ship a run's latest checkpoint as a named policy inside the package")
     p.add_argument("--run", required=True, help="the run folder (prior train/learner --out)")
-    p.add_argument("--checkpoint", default=None,
-                   help="a checkpoint of that run to ship (default: its latest), e.g. RUN/checkpoints/model_002000.pt")
+    p.add_argument("--checkpoint", nargs="+", default=None,
+                   help="a checkpoint of that run to ship (default: its latest), e.g. RUN/checkpoints/model_002000.pt; "
+                        "several: ship their weight average (recorded as averaged_from)")
     p.add_argument("--name", required=True, help="policy name, e.g. flat-blind")
     p.add_argument("--command", dest="train_command", required=True, help="the exact command that trained it (recorded)")
     p.add_argument("--commit", default=None, help="the commit it was trained at (default: HEAD)")
@@ -30,7 +32,7 @@ def register(sub) -> None:
 def cmd_ship(args) -> int:
     import torch
 
-    from services.learner.checkpoint import atomic_save, find_checkpoint, load_checkpoint
+    from services.learner.checkpoint import atomic_save, average_checkpoints, find_checkpoint, load_checkpoint
     from services.learner.evaluation.curves import plot_curves
     from services.learner.shipped import POLICY_DIR
 
@@ -40,21 +42,27 @@ def cmd_ship(args) -> int:
         if not sep or not iteration.strip().isdigit():
             raise ValueError(f"--mark expects ITERATION=TEXT, got {mark!r}")
         marks[int(iteration)] = text
-    source = find_checkpoint(args.checkpoint or args.run)
-    if source is None:
-        raise FileNotFoundError(f"no checkpoint {args.checkpoint or 'in ' + args.run}")
-    ckpt = load_checkpoint(source)
-    ckpt.pop("optimizer_state_dict", None)
+    sources = []
+    for given in args.checkpoint or [args.run]:
+        source = find_checkpoint(given)
+        if source is None:
+            raise FileNotFoundError(f"no checkpoint {given if args.checkpoint else 'in ' + given}")
+        sources.append(source)
+    ckpt = average_checkpoints([load_checkpoint(s) for s in sources])
     into = Path(args.into) if args.into else POLICY_DIR
     into.mkdir(parents=True, exist_ok=True)
     atomic_save(ckpt, into / f"{args.name}.pt")
-    marks[int(ckpt["iteration"])] = f"shipped: {int(ckpt['iteration'])}"
+    averaged = ckpt["averaged_from"].split(",")
+    marks[int(ckpt["iteration"])] = (f"shipped: {averaged[0]}" if len(averaged) == 1
+                                     else f"shipped: mean of {averaged[0]}–{averaged[-1]} ({len(averaged)})")
     plot_curves([args.run], into / f"{args.name}.png", labels=[args.name], marks=marks)
     commit = args.commit or subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                                            text=True).stdout.strip()
     record = {"name": args.name, "iteration": int(ckpt["iteration"]), "command": args.train_command, "commit": commit,
-              "source": str(source.name), "shipped_at": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+              "source": ",".join(s.name for s in sources), "shipped_at": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
               "notes": args.notes, "torch": torch.__version__}
+    if len(averaged) > 1:
+        record["averaged_from"] = [int(i) for i in averaged]
     (into / f"{args.name}.json").write_text(json.dumps(record, indent=2) + "\n")
     size = (into / f"{args.name}.pt").stat().st_size / 1e6
     print(f"shipped {args.name}: iteration {record['iteration']}, {size:.1f} MB, curves {args.name}.png")

@@ -11,6 +11,7 @@ Contents (only tensors, numbers and strings, so no arbitrary object is ever unpi
     config                 the full run config (root PriorConfig) as a JSON string, or "{}"
     obs_dims               ObsDims as a JSON string (network input sizes)
     torch_rng_state        torch CPU RNG state (uint8 tensor)
+    averaged_from          (average_checkpoints only) the iterations averaged, e.g. "1600,1625,1650"
 """
 
 from __future__ import annotations
@@ -49,6 +50,27 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{path} is not a PRIOR learner checkpoint ({CHECKPOINT_FORMAT})")
     return ckpt
+
+
+def average_checkpoints(ckpts: list[dict[str, Any]]) -> dict[str, Any]:
+    """The mean of checkpoints of one run (weight averaging, as in SWA): float tensors of the actor and
+    critic (observation normalisers included) are averaged, everything else is the last one's. PPO's
+    adaptive step leaves consecutive checkpoints scattered around the same solution; their mean is a
+    steadier policy than any one of them. The optimiser state is dropped."""
+    if not ckpts:
+        raise ValueError("average_checkpoints: no checkpoints given")
+    for key in ("learner_config", "obs_dims"):
+        if any(c[key] != ckpts[0][key] for c in ckpts):
+            raise ValueError(f"average_checkpoints: the checkpoints differ in {key} (not one run's)")
+    out = {k: v for k, v in ckpts[-1].items() if k != "optimizer_state_dict"}
+    for part in ("actor_state_dict", "critic_state_dict"):
+        states = [c[part] for c in ckpts]
+        if any(s.keys() != states[0].keys() for s in states):
+            raise ValueError(f"average_checkpoints: the checkpoints' {part} hold different tensors")
+        out[part] = {name: (torch.stack([s[name] for s in states]).mean(0) if value.is_floating_point()
+                            else value) for name, value in states[-1].items()}
+    out["averaged_from"] = ",".join(str(int(c["iteration"])) for c in ckpts)
+    return out
 
 
 def find_checkpoint(path: str | Path) -> Path | None:

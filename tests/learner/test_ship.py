@@ -57,3 +57,32 @@ def test_ship_defaults_to_the_latest_and_names_a_missing_checkpoint(run_with_two
                  "--into", str(tmp_path)]) == 2
     assert "--mark expects ITERATION=TEXT" in capsys.readouterr().err
     assert not (tmp_path / "other.pt").exists()
+
+
+def test_ship_the_weight_average_of_checkpoints(run_with_two_checkpoints, tmp_path, capsys):
+    run = run_with_two_checkpoints
+    first, second = (torch.load(run / "checkpoints" / f"model_00000{i}.pt", weights_only=True) for i in (1, 2))
+    assert main(["ship", "--run", str(run), "--checkpoint", str(run / "checkpoints" / "model_000001.pt"),
+                 str(run / "checkpoints" / "model_000002.pt"), "--name", "mean", "--command", "c",
+                 "--into", str(tmp_path)]) == 0
+    shipped = torch.load(tmp_path / "mean.pt", weights_only=True)
+    assert shipped["iteration"] == 2 and shipped["averaged_from"] == "1,2" and "optimizer_state_dict" not in shipped
+    moved = 0
+    for part in ("actor_state_dict", "critic_state_dict"):
+        for name, value in shipped[part].items():
+            a, b = first[part][name], second[part][name]
+            if value.is_floating_point():
+                torch.testing.assert_close(value, (a + b) / 2)
+                moved += int(not torch.equal(a, b))
+    assert moved > 0  # one PPO iteration apart, the weights differ: the mean is neither checkpoint
+    record = json.loads((tmp_path / "mean.json").read_text())
+    assert record["averaged_from"] == [1, 2] and record["source"] == "model_000001.pt,model_000002.pt"
+    assert load_policy(str(tmp_path / "mean.pt")).iteration == 2
+
+    other = tmp_path / "other_run.pt"  # a checkpoint of a differently shaped learner is refused by name
+    changed = dict(first, learner_config=first["learner_config"].replace("}", ', "x": 1}', 1))
+    torch.save(changed, other)
+    assert main(["ship", "--run", str(run), "--checkpoint", str(run / "checkpoints" / "model_000001.pt"), str(other),
+                 "--name", "bad", "--command", "c", "--into", str(tmp_path)]) == 2
+    assert "differ in learner_config" in capsys.readouterr().err
+    assert not (tmp_path / "bad.pt").exists()
