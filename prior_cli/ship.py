@@ -25,6 +25,9 @@ def register(sub) -> None:
     p.add_argument("--notes", default="", help="free text recorded with the policy")
     p.add_argument("--mark", action="append", default=[], metavar="ITERATION=TEXT",
                    help="a labelled line on the curves (e.g. where a resumed stage changed the preset); repeatable")
+    p.add_argument("--symmetric-inference", action="store_true",
+                   help="ship with learner.symmetric_inference on: eval, play and the policy API act mirror-averaged "
+                        "(an inference setting; the weights are the run's)")
     p.add_argument("--into", default=None, help="folder to write to (default: the package's policies folder)")
     p.set_defaults(func=cmd_ship)
 
@@ -49,6 +52,12 @@ def cmd_ship(args) -> int:
             raise FileNotFoundError(f"no checkpoint {given if args.checkpoint else 'in ' + given}")
         sources.append(source)
     ckpt = average_checkpoints([load_checkpoint(s) for s in sources])
+    if args.symmetric_inference:
+        for key in ("learner_config", "config"):
+            config = json.loads(ckpt[key] or "{}")
+            learner = config if key == "learner_config" else config.setdefault("learner", {})
+            learner["symmetric_inference"] = True
+            ckpt[key] = json.dumps(config)
     into = Path(args.into) if args.into else POLICY_DIR
     into.mkdir(parents=True, exist_ok=True)
     atomic_save(ckpt, into / f"{args.name}.pt")
@@ -61,6 +70,8 @@ def cmd_ship(args) -> int:
     record = {"name": args.name, "iteration": int(ckpt["iteration"]), "command": args.train_command, "commit": commit,
               "source": ",".join(s.name for s in sources), "shipped_at": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
               "notes": args.notes, "torch": torch.__version__}
+    if args.symmetric_inference:
+        record["symmetric_inference"] = True
     if len(averaged) > 1:
         record["averaged_from"] = [int(i) for i in averaged]
     (into / f"{args.name}.json").write_text(json.dumps(record, indent=2) + "\n")

@@ -63,6 +63,10 @@ class LearnerConfig(BaseModel):
         default=0.0, ge=0, description="weight of the mirror loss: MSE between the action mean of the mirrored "
         "observation history, mirrored back, and the action mean, both from a zero GRU state "
         "(prior_common/robot/symmetry.py); 0 = off")
+    symmetric_inference: bool = Field(
+        default=False, description="eval, play and the policy API act with ½ (π(o) + M π(M o)), the action averaged "
+        "with the mirrored robot's (services/learner/policy.py SymmetricPolicy): exactly mirror-equivariant, twice "
+        "the inference cost; training rollouts are unaffected")
     symmetry_columns: float = Field(
         default=0.25, gt=0, le=1, description="share of each mini-batch's env columns the mirror loss runs on: two "
         "more passes over them (one without gradient), ≈ +75 % update time at 1.0 and ≈ +33 % at 0.25 (flat-blind, 384 envs)")

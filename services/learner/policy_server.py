@@ -98,11 +98,9 @@ class PolicyService:
         return {"type": "policy_act", "actions": actions.astype(np.float32)}
 
     def _policy_for(self, client: str, n: int):
-        from services.learner.policy import InferencePolicy
-
         policy = self.clients.get(client)
         if policy is None or policy.num_envs != n:
-            policy = InferencePolicy(self.loaded.actor, n, device=self.device)
+            policy = self.loaded.inference_policy(n, device=self.device)
             self.clients[client] = policy
             while len(self.clients) > MAX_CLIENTS:
                 self.clients.popitem(last=False)

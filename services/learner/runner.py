@@ -36,7 +36,7 @@ from prior_common.config.learner import LearnerConfig
 from .actor_critic import PriorActor, PriorCritic
 from .checkpoint import CHECKPOINT_FORMAT, LATEST, atomic_save, load_checkpoint
 from .obs_layout import ObsDims
-from .policy import InferencePolicy
+from .policy import InferencePolicy, make_inference_policy
 from .ppo import PriorPPO
 from .storage import PriorRolloutStorage
 
@@ -118,6 +118,7 @@ class LearnerRunner:
         self.actor = PriorActor(self.dims, cfg).to(self.device)
         self.critic = PriorCritic(self.dims, cfg).to(self.device)
         self.num_envs = int(env.num_envs)
+        self._playing = False  # play(): deterministic acting only
         storage, policy = self._rollout_buffers(self.num_envs)
         self.alg = PriorPPO(self.actor, self.critic, storage, policy, cfg, self.device)
         self.iteration = 0
@@ -157,6 +158,9 @@ class LearnerRunner:
         shows natural motion. Estimates and status are published as in training; the status's
         iteration stays at the loaded checkpoint's. Returns the last report."""
         self.alg.policy.actor.eval()
+        self._playing = True
+        if self.cfg.symmetric_inference:
+            _, self.alg.policy = self._rollout_buffers(self.num_envs)
         deadline = None if seconds is None else time.monotonic() + seconds
         obs, env_log, steps = self._obs, RolloutLog(), 0
         start = last = paced_start = time.perf_counter()
@@ -327,7 +331,9 @@ class LearnerRunner:
         storage = PriorRolloutStorage(num_envs, self.cfg.num_steps_per_env, self.dims,
                                       self.cfg.proprio_history_length, self.cfg.depth_history_length,
                                       self.cfg.estimator.gru_dim, self.cfg.use_depth, device="cpu")
-        policy = InferencePolicy(self.actor, num_envs, self.device, self.cfg.precision)
+        # playing acts deterministically: mirror-averaged if the config says so (policy.py)
+        policy = make_inference_policy(self.actor, num_envs, self.device, self.cfg.precision,
+                                       symmetric=self._playing and self.cfg.symmetric_inference)
         return storage, policy
 
     # ---- bookkeeping and reporting ---------------------------------------------------------------

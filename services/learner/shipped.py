@@ -39,6 +39,13 @@ class LoadedPolicy:
     control_dt: float
     joint_names: list[str]
     default_joint_pos: list[float]
+    symmetric_inference: bool = False  # learner.symmetric_inference of its config
+
+    def inference_policy(self, num_envs: int, device: str = "cpu"):
+        """Its deterministic policy for num_envs envs (mirror-averaged if its config says so)."""
+        from .policy import make_inference_policy
+
+        return make_inference_policy(self.actor, num_envs, device, symmetric=self.symmetric_inference)
 
 
 def load_policy(name_or_path: str | None = None, device: str = "cpu") -> LoadedPolicy:
@@ -55,4 +62,5 @@ def load_policy(name_or_path: str | None = None, device: str = "cpu") -> LoadedP
         action_scale=float(config.get("robot", {}).get("action_scale", 0.25)),
         control_dt=float(env.get("physics_dt", 0.005)) * int(env.get("decimation", 4)),
         joint_names=list(C.LEG_JOINT_NAMES), default_joint_pos=list(C.DEFAULT_JOINT_POS[: C.NUM_ACTIONS]),
+        symmetric_inference=bool(config.get("learner", {}).get("symmetric_inference", False)),
     )

@@ -22,7 +22,7 @@ def run_with_two_checkpoints(tmp_path_factory):
 
     out = tmp_path_factory.mktemp("ship") / "run"
     cfg = load_preset("flat-blind", {"env": {"num_envs": 8, "num_threads": 1}, "terrain": {"rows": 3},
-                                     "learner": TINY_LEARNER})
+                                     "learner": {**TINY_LEARNER, "symmetric_inference": False}})
     runner = LearnerRunner(LocalVecEnv(LocomotionEnv(cfg)), cfg.learner, out_dir=out,
                            config_json=cfg.model_dump_json(), print_progress=False)
     runner.learn(1)  # a run saves at its last iteration: model_000001.pt, then model_000002.pt = latest
@@ -75,6 +75,14 @@ def test_ship_the_weight_average_of_checkpoints(run_with_two_checkpoints, tmp_pa
                 torch.testing.assert_close(value, (a + b) / 2)
                 moved += int(not torch.equal(a, b))
     assert moved > 0  # one PPO iteration apart, the weights differ: the mean is neither checkpoint
+    assert not load_policy(str(tmp_path / "mean.pt")).symmetric_inference
+    assert main(["ship", "--run", str(run), "--name", "sym", "--command", "c", "--symmetric-inference",
+                 "--into", str(tmp_path)]) == 0
+    sym = torch.load(tmp_path / "sym.pt", weights_only=True)
+    assert json.loads(sym["config"])["learner"]["symmetric_inference"] is True
+    assert json.loads(sym["learner_config"])["symmetric_inference"] is True
+    assert load_policy(str(tmp_path / "sym.pt")).symmetric_inference
+    assert json.loads((tmp_path / "sym.json").read_text())["symmetric_inference"] is True
     record = json.loads((tmp_path / "mean.json").read_text())
     assert record["averaged_from"] == [1, 2] and record["source"] == "model_000001.pt,model_000002.pt"
     assert load_policy(str(tmp_path / "mean.pt")).iteration == 2

@@ -89,3 +89,73 @@ def test_learner_mirrors_observations_as_the_mirrored_robot_sees_them():
     depth = inputs[DEPTH_HISTORY].float()
     assert (depth[0] - depth[0].flip(-1)).abs().max() > 0.05  # not left-right symmetric by itself
     torch.testing.assert_close(mirrored[DEPTH_HISTORY][0].float(), depth[1], atol=0.02, rtol=0)
+
+
+def _mirror_obs(obs):
+    import numpy as np
+
+    return {"proprio": np.asarray(obs["proprio"])[..., S.PROPRIO_PERM] * S.PROPRIO_SIGN.astype(np.float32),
+            "phase": S.mirror_phase(np.asarray(obs["phase"])),
+            "depth": np.asarray(obs["depth"])[..., ::-1].copy()}
+
+
+def test_symmetric_policy_is_exactly_mirror_equivariant():
+    """SymmetricPolicy of an untrained (asymmetric) actor: the mirrored observation stream gets the
+    mirrored actions at every step, histories and GRU state included; the plain policy does not."""
+    import numpy as np
+
+    from services.learner.policy import InferencePolicy, SymmetricPolicy
+
+    runner = small_runner(num_envs=3, depth=True)
+    rng = np.random.default_rng(0)
+    pairs = {cls: (cls(runner.actor, 3), cls(runner.actor, 3)) for cls in (SymmetricPolicy, InferencePolicy)}
+    gaps = {cls: [] for cls in pairs}
+    for step in range(6):
+        obs = {"proprio": rng.standard_normal((3, 45)).astype(np.float32),
+               "phase": rng.uniform(0, 1, (3, 1)).astype(np.float32),
+               "depth": rng.uniform(0, 1, (3, 36, 64)).astype(np.float32)}
+        for cls, (policy, mirrored) in pairs.items():
+            a, b = policy.act(obs), mirrored.act(_mirror_obs(obs))
+            gaps[cls].append((b - a[..., S.LEG_PERM] * torch.as_tensor(S.LEG_SIGN, dtype=torch.float32)).abs().max())
+            if step == 3:  # an episode boundary in env 1 on both streams
+                for p in (policy, mirrored):
+                    p.mark_done(torch.tensor([False, True, False]))
+    assert max(gaps[SymmetricPolicy]) < 1e-5
+    assert min(gaps[InferencePolicy]) > 1e-3
+    try:
+        pairs[SymmetricPolicy][0].act(obs, stochastic=True)
+    except ValueError as err:
+        assert "deterministically" in str(err)
+    else:
+        raise AssertionError("a stochastic act of SymmetricPolicy must be refused")
+
+
+def test_eval_and_the_policy_api_follow_symmetric_inference(tmp_path):
+    """learner.symmetric_inference in a checkpoint's config makes eval and the policy service act
+    mirror-averaged; --set turns it off again."""
+    from prior_common.config import load_preset
+    from services.learner.evaluation.benchmark import EvalSettings, evaluate_checkpoint
+    from services.learner.policy import SymmetricPolicy
+    from services.learner.policy_server import PolicyService
+    from services.learner.runner import LearnerRunner
+    from services.learner.vec_env import LocalVecEnv
+    from prior_common.env import LocomotionEnv
+    from tests.evaluation.helpers import TINY_LEARNER
+
+    cfg = load_preset("flat-blind", {"env": {"num_envs": 4, "num_threads": 1}, "terrain": {"rows": 3},
+                                     "learner": {**TINY_LEARNER, "symmetric_inference": True}})
+    runner = LearnerRunner(LocalVecEnv(LocomotionEnv(cfg)), cfg.learner, out_dir=tmp_path / "run",
+                           config_json=cfg.model_dump_json(), print_progress=False)
+    runner.learn(1)
+    assert not isinstance(runner.policy, SymmetricPolicy)  # training rollouts sample from the plain policy
+    runner.play(seconds=0.3, speed=0)
+    assert isinstance(runner.policy, SymmetricPolicy)
+    runner.close()
+    settings = EvalSettings(terrains=("plane",), episodes=1, seconds=0.5, top_level=False, curriculum_episodes=0,
+                            num_threads=1)
+    run = str(tmp_path / "run")
+    assert evaluate_checkpoint(run, settings)["checkpoint"]["symmetric_inference"] is True
+    off = evaluate_checkpoint(run, settings, overrides={"learner": {"symmetric_inference": False}})
+    assert off["checkpoint"]["symmetric_inference"] is False
+    service = PolicyService(run)
+    assert isinstance(service._policy_for("client", 2), SymmetricPolicy)

@@ -487,7 +487,7 @@ def evaluate_checkpoint(checkpoint: str | None, settings: EvalSettings | None = 
                         log: Callable[[str], None] | None = None) -> dict[str, Any]:
     """The benchmark of a checkpoint (shipped policy name, file or run folder; None: the shipped default).
     The env comes from the checkpoint's own config (with `overrides` merged over it) unless `cfg` is given."""
-    from services.learner.policy import InferencePolicy
+    from services.learner.policy import make_inference_policy
     from services.learner.shipped import DEFAULT_POLICY, load_policy, resolve_checkpoint, shipped_policies
 
     try:
@@ -507,8 +507,11 @@ def evaluate_checkpoint(checkpoint: str | None, settings: EvalSettings | None = 
     actor = loaded.actor
     settings = settings or EvalSettings()
     with torch_threads(settings.torch_threads):
-        result = evaluate_policy(cfg, lambda n: InferencePolicy(actor, n, "cpu"), settings, log=log)
-    result["checkpoint"] = {"path": str(path), "iteration": loaded.iteration, "preset": loaded.preset}
+        symmetric = cfg.learner.symmetric_inference  # the checkpoint's own, or as --set / --preset give it
+        result = evaluate_policy(cfg, lambda n: make_inference_policy(actor, n, "cpu", symmetric=symmetric),
+                                 settings, log=log)
+    result["checkpoint"] = {"path": str(path), "iteration": loaded.iteration, "preset": loaded.preset,
+                            "symmetric_inference": symmetric}
     return result
 
 
