@@ -106,6 +106,15 @@ def export_actor(actor: PriorActor, out: str | Path, metadata: dict[str, str] | 
 
 def export_onnx(checkpoint: str | Path, out: str | Path) -> Path:
     """`prior export --checkpoint C --out policy.onnx`."""
+    from prior_common.robot import symmetry
+
     ckpt = load_checkpoint(checkpoint)
-    actor, _, _ = actor_from_checkpoint(ckpt)
-    return export_actor(actor, out, {"prior.iteration": str(ckpt["iteration"])})
+    actor, cfg, _ = actor_from_checkpoint(ckpt)
+    metadata = {"prior.iteration": str(ckpt["iteration"]),
+                "prior.symmetric_inference": json.dumps(cfg.symmetric_inference)}
+    if cfg.symmetric_inference:  # the deployment runs the graph twice (DEPLOY.md): the maps it needs
+        metadata.update({"prior.mirror.proprio_perm": json.dumps(symmetry.PROPRIO_PERM.tolist()),
+                         "prior.mirror.proprio_sign": json.dumps(symmetry.PROPRIO_SIGN.tolist()),
+                         "prior.mirror.action_perm": json.dumps(symmetry.LEG_PERM.tolist()),
+                         "prior.mirror.action_sign": json.dumps(symmetry.LEG_SIGN.tolist())})
+    return export_actor(actor, out, metadata)

@@ -105,3 +105,34 @@ def test_bench_learner_json_keys():
     for key in ("inference_steps_per_s", "update_samples_per_s", "inference_steps_per_s_bf16",
                 "update_samples_per_s_bf16", "bytes_per_sample"):
         assert result[key] > 0, key
+
+
+def test_onnx_mirror_averaged_as_deploy_md_says_equals_symmetric_policy(tmp_path):
+    """A symmetric_inference checkpoint exports the mirror maps; DEPLOY.md's two-stream recipe on the
+    ONNX graph gives SymmetricPolicy's actions."""
+    from services.learner.policy import SymmetricPolicy
+
+    runner = small_runner(num_envs=2, depth=False, symmetric_inference=True)
+    checkpoint = runner.save(tmp_path / "model.pt")
+    path = export_onnx(checkpoint, tmp_path / "policy.onnx")
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    meta = session.get_modelmeta().custom_metadata_map
+    assert meta["prior.symmetric_inference"] == "true"
+    m = {k: np.array(json.loads(meta[f"prior.mirror.{k}"]))
+         for k in ("proprio_perm", "proprio_sign", "action_perm", "action_sign")}
+    H1, G = int(meta["prior.proprio_history_length"]), int(meta["prior.gru_dim"])
+    policy = SymmetricPolicy(runner.actor.eval(), 1)
+    hist = hist_m = None
+    h = h_m = np.zeros((1, 1, G), np.float32)
+    for obs in rollout_inputs(runner.actor, 5, seed=3):
+        expected = policy.act(obs).numpy()[0]
+        o, phase = obs["proprio"].numpy()[0], float(obs["phase"][0, 0])
+        om = (o[m["proprio_perm"]] * m["proprio_sign"]).astype(np.float32)
+        push = lambda hs, x: (np.repeat(x[None, None], H1, 1) if hs is None  # noqa: E731
+                              else np.concatenate([hs[:, 1:], x[None, None]], 1))
+        hist, hist_m = push(hist, o), push(hist_m, om)
+        a, h, *_ = session.run(None, {"proprio_history": hist, "phase": [[phase]], "h_in": h})
+        a_m, h_m, *_ = session.run(None, {"proprio_history": hist_m, "phase": [[(phase + 0.5) % 1]], "h_in": h_m})
+        actions = 0.5 * (a[0] + a_m[0][m["action_perm"]] * m["action_sign"])
+        assert np.abs(actions - expected).max() < PARITY_ATOL
+        assert np.abs(actions - a[0]).max() > 1e-4  # an untrained actor is not symmetric: the average matters
