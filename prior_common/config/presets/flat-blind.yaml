@@ -14,6 +14,15 @@ sensors:
   depth: {enabled: false}
 learner:
   use_depth: false
+  # A mirror loss (actions of the mirrored observation history, mirrored back, against the actions):
+  # without it the policy trained to a turning bias of −0.22 rad/s when commanded straight.
+  symmetry_coef: 0.5
+  # ... and acting with the action averaged with the mirrored robot's (exactly equivariant) removes
+  # the turning the loss leaves (−0.06 rad/s at iteration 1225, +0.006 with this).
+  symmetric_inference: true
+  # No depth, so the env's pool idles during the update: two torch threads made it 1.3× faster here
+  # (cpu-small keeps one, its depth-heavy collection needs the second core).
+  num_threads: 2
 # Fine-tuning stage (from iteration 1525 of the first 119-minute run): a plateau at 0.22 m/s
 # tracking error, where exp(-e²/0.25) is already 0.85 of its maximum and barely pulls; a narrower
 # kernel makes the last 0.1 m/s worth as much as the first. (Narrower still, σ 0.05 from iteration
