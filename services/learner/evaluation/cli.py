@@ -134,7 +134,8 @@ def cmd_eval(args) -> int:
         cfg = load_preset(args.preset, overrides) if args.preset else None
         result = evaluate_checkpoint(args.checkpoint, settings, cfg=cfg, overrides=None if cfg else overrides,
                                      log=_log)
-        result["controller"] = "policy (InferencePolicy, deterministic)"
+        result["controller"] = ("policy (SymmetricPolicy: mirror-averaged, deterministic)"
+                                if result["checkpoint"]["symmetric_inference"] else "policy (InferencePolicy, deterministic)")
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(json.dumps(result, indent=2))
