@@ -9,7 +9,7 @@ ONNX export (export.py) runs the same PriorActor.latent_from + MLP head on expli
 deployment keeps the histories and h_in/h_out itself, exactly as this class does.
 
 `SymmetricPolicy` (learner.symmetric_inference) averages the action with the mirrored robot's:
-a = ½ (π(o) + M π(M o)), M the left/right mirror of prior_common/robot/symmetry.py, the mirrored
+a = ½ (π(o) + M π(M o)), M the left/right mirror (mirror.py), the mirrored
 stream with its own histories and GRU state. The result is exactly mirror-equivariant, so it walks
 straight when commanded straight; for a policy trained with the mirror loss (nearly equivariant
 already) it only removes the leftover asymmetry. Twice the inference cost; deterministic only.
@@ -24,10 +24,9 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from prior_common.robot import symmetry
-
 from .actor_critic import PriorActor
 from .history import FrameHistory
+from .mirror import Mirror
 from .obs_layout import DEPTH, DEPTH_HISTORY, PHASE, PROPRIO, PROPRIO_HISTORY
 from .storage import DEPTH_STORAGE_DTYPE
 
@@ -128,37 +127,29 @@ class SymmetricPolicy(InferencePolicy):
     def __init__(self, actor: PriorActor, num_envs: int, device: torch.device | str = "cpu",
                  precision: str = "fp32") -> None:
         super().__init__(actor, num_envs, device, precision)
-        self.mirror = InferencePolicy(actor, num_envs, device, precision)
-        as_tensor = lambda x, dtype=torch.float32: torch.as_tensor(x, dtype=dtype, device=self.device)  # noqa: E731
-        self._proprio_perm, self._proprio_sign = as_tensor(symmetry.PROPRIO_PERM, torch.long), as_tensor(
-            symmetry.PROPRIO_SIGN)
-        self._leg_perm, self._leg_sign = as_tensor(symmetry.LEG_PERM, torch.long), as_tensor(symmetry.LEG_SIGN)
+        self.mirrored = InferencePolicy(actor, num_envs, device, precision)  # the mirrored robot's stream
+        self.mirror = Mirror(self.device)
 
     def reset(self, env_ids: Sequence[int] | torch.Tensor | None = None) -> None:
         super().reset(env_ids)
-        self.mirror.reset(env_ids)
+        self.mirrored.reset(env_ids)
 
     def mark_done(self, dones: torch.Tensor) -> None:
         super().mark_done(dones)
-        self.mirror.mark_done(dones)
+        self.mirrored.mark_done(dones)
 
     def mirrored_observation(self, obs: Mapping[str, torch.Tensor | np.ndarray]) -> dict[str, torch.Tensor]:
-        """The observation of the mirrored robot: proprio through the mirror map, phase half a cycle on,
-        depth flipped left-right (the camera sits on the sagittal plane)."""
-        proprio = torch.as_tensor(obs[PROPRIO], device=self.device, dtype=torch.float32)
-        out = {PROPRIO: proprio[..., self._proprio_perm] * self._proprio_sign,
-               PHASE: symmetry.mirror_phase(torch.as_tensor(obs[PHASE], device=self.device, dtype=torch.float32))}
-        if self.depth_history is not None:
-            out[DEPTH] = torch.as_tensor(obs[DEPTH], device=self.device).flip(-1)
-        return out
+        """The observation of the mirrored robot (the frames the actor reads)."""
+        keys = [PROPRIO, PHASE] + ([DEPTH] if self.depth_history is not None else [])
+        return self.mirror.observation({key: torch.as_tensor(obs[key], device=self.device) for key in keys})
 
     @torch.no_grad()
     def act(self, obs: Mapping[str, torch.Tensor | np.ndarray], stochastic: bool = False) -> torch.Tensor:
         if stochastic:
             raise ValueError("SymmetricPolicy acts deterministically; PPO rollouts sample from InferencePolicy")
         actions = super().act(obs)
-        mirrored = self.mirror.act(self.mirrored_observation(obs))
-        return 0.5 * (actions + mirrored[..., self._leg_perm] * self._leg_sign)
+        mirrored = self.mirrored.act(self.mirrored_observation(obs))
+        return 0.5 * (actions + self.mirror.actions(mirrored))
 
 
 def make_inference_policy(actor: PriorActor, num_envs: int, device: torch.device | str = "cpu",

@@ -29,11 +29,10 @@ from rsl_rl.algorithms import PPO
 from tensordict import TensorDict
 
 from prior_common.config.learner import LearnerConfig
-from prior_common.robot import symmetry
-from prior_common.robot.symmetry import mirror_phase
 
 from .actor_critic import PriorActor, PriorCritic
 from .estimator import NEXT_PROPRIO, NEXT_VALID
+from .mirror import Mirror
 from .obs_layout import (BASE_LIN_VEL, DEPTH, DEPTH_HISTORY, HEIGHT_SCAN, PHASE, PROPRIO, PROPRIO_CLEAN,
                          PROPRIO_HISTORY)
 from .policy import InferencePolicy, autocast_context
@@ -59,10 +58,7 @@ class PriorPPO(PPO):
         self.precision = cfg.precision
         self.estimator_loss_coef = cfg.estimator.loss_coef
         self.symmetry_coef, self.symmetry_columns = cfg.symmetry_coef, cfg.symmetry_columns
-        as_tensor = lambda x, dtype=torch.float32: torch.as_tensor(x, dtype=dtype, device=device)  # noqa: E731
-        self._proprio_perm, self._proprio_sign = as_tensor(symmetry.PROPRIO_PERM, torch.long), as_tensor(
-            symmetry.PROPRIO_SIGN)
-        self._leg_perm, self._leg_sign = as_tensor(symmetry.LEG_PERM, torch.long), as_tensor(symmetry.LEG_SIGN)
+        self.mirror = Mirror(device)
         self.estimator_max_grad_norm = cfg.estimator.max_grad_norm
         estimator_ids = {id(p) for p in actor.estimator.parameters()}
         self._estimator_params = list(actor.estimator.parameters())
@@ -179,10 +175,8 @@ class PriorPPO(PPO):
     def mirror_observations(self, obs: TensorDict) -> TensorDict:
         """The actor inputs of the mirrored robot: proprio history through the mirror map, phase half a
         cycle on, depth flipped left-right (the camera sits on the sagittal plane)."""
-        mirrored = {PROPRIO_HISTORY: obs[PROPRIO_HISTORY][..., self._proprio_perm] * self._proprio_sign,
-                    PHASE: mirror_phase(obs[PHASE])}
-        if self.actor.estimator.uses_depth:
-            mirrored[DEPTH_HISTORY] = obs[DEPTH_HISTORY].flip(-1)
+        keys = [PROPRIO_HISTORY, PHASE] + ([DEPTH_HISTORY] if self.actor.estimator.uses_depth else [])
+        mirrored = self.mirror.observation({key: obs[key] for key in keys})
         return TensorDict(mirrored, batch_size=obs.batch_size, device=obs.device)
 
     def _symmetry_loss(self, obs: TensorDict, dones: torch.Tensor) -> torch.Tensor:
@@ -198,7 +192,7 @@ class PriorPPO(PPO):
             target = self.actor.mlp(self.actor.get_latent(obs, hidden_state=hidden, dones=dones)).float()
         mirrored = self.actor.mlp(self.actor.get_latent(self.mirror_observations(obs), hidden_state=hidden,
                                                         dones=dones)).float()
-        return (mirrored[..., self._leg_perm] * self._leg_sign - target).pow(2).mean()
+        return (self.mirror.actions(mirrored) - target).pow(2).mean()
 
     def _adapt_learning_rate(self, old_params: tuple[torch.Tensor, ...], new_params: tuple[torch.Tensor, ...]) -> float:
         """rsl-rl's KL-adaptive schedule (single process); returns the mean KL of the mini-batch."""

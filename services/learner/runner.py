@@ -159,8 +159,7 @@ class LearnerRunner:
         iteration stays at the loaded checkpoint's. Returns the last report."""
         self.alg.policy.actor.eval()
         self._playing = True
-        if self.cfg.symmetric_inference:
-            _, self.alg.policy = self._rollout_buffers(self.num_envs)
+        self.alg.policy = self._inference_policy(self.num_envs)
         deadline = None if seconds is None else time.monotonic() + seconds
         obs, env_log, steps = self._obs, RolloutLog(), 0
         start = last = paced_start = time.perf_counter()
@@ -331,10 +330,12 @@ class LearnerRunner:
         storage = PriorRolloutStorage(num_envs, self.cfg.num_steps_per_env, self.dims,
                                       self.cfg.proprio_history_length, self.cfg.depth_history_length,
                                       self.cfg.estimator.gru_dim, self.cfg.use_depth, device="cpu")
+        return storage, self._inference_policy(num_envs)
+
+    def _inference_policy(self, num_envs: int) -> InferencePolicy:
         # playing acts deterministically: mirror-averaged if the config says so (policy.py)
-        policy = make_inference_policy(self.actor, num_envs, self.device, self.cfg.precision,
-                                       symmetric=self._playing and self.cfg.symmetric_inference)
-        return storage, policy
+        return make_inference_policy(self.actor, num_envs, self.device, self.cfg.precision,
+                                     symmetric=self._playing and self.cfg.symmetric_inference)
 
     # ---- bookkeeping and reporting ---------------------------------------------------------------
     def _reset_episode_tracking(self) -> None:
