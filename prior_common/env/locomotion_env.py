@@ -114,7 +114,8 @@ class LocomotionEnv:
         return spec
 
     def reset(self) -> dict[str, np.ndarray]:
-        self.reset_ids(np.arange(self.num_envs))
+        """Restart every env (a learner's restart, not the end of episodes: the curriculum does not judge it)."""
+        self.reset_ids(np.arange(self.num_envs), judge=False)
         self._first_reset = False
         self._obs = self._observe()
         return self._obs
@@ -122,13 +123,16 @@ class LocomotionEnv:
     def get_observations(self) -> dict[str, np.ndarray]:
         return self._obs
 
-    def reset_ids(self, ids: np.ndarray) -> None:
+    def reset_ids(self, ids: np.ndarray, judge: bool = True) -> None:
+        """Reset these envs; with `judge` (episodes that ended), the curriculum first moves them."""
         ids = np.asarray(ids, dtype=np.int64)
         if ids.size == 0:
             return
-        if not self._first_reset and self.cfg.env.curriculum:
+        if judge and not self._first_reset and self.cfg.env.curriculum:
             walked = np.linalg.norm(self.qpos[ids, :2] - self.start_xy[ids], axis=1)
-            commanded = np.linalg.norm(self.commands[ids, :2], axis=1) * self.episode_length[ids] * self.dt
+            # over the full episode length (Rudin et al., Isaac Lab), not the time it lasted: a robot that
+            # tracks well and then falls early has walked less than half of it and is demoted
+            commanded = np.linalg.norm(self.commands[ids, :2], axis=1) * self.max_episode_length * self.dt
             self.curriculum.update(ids, walked, commanded)
         self._place_terrain(ids)
         self.randomizer.apply(ids, self.batch)

@@ -34,8 +34,8 @@ def _robot_parts(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray, int]:
 
 
 def stride_speed(generator, model: mujoco.MjModel, speeds: np.ndarray) -> np.ndarray:
-    """Base speed (m/s) implied by the generator's reference (its speed map included, if set) at each
-    forward command speed in `speeds` (K,)."""
+    """Signed base speed (m/s) implied by the generator's reference (its speed map included, if set)
+    at each forward command speed in `speeds` (K,); negative for a backward command."""
     legs, feet_geoms, base = _robot_parts(model)
     data = mujoco.MjData(model)
     phase = np.arange(PHASE_SAMPLES) / PHASE_SAMPLES
@@ -48,8 +48,8 @@ def stride_speed(generator, model: mujoco.MjModel, speeds: np.ndarray) -> np.nda
             data.qpos[legs] = ref["theta_d"][k]
             mujoco.mj_kinematics(model, data)
             feet[k] = data.geom_xpos[feet_geoms, 0] - data.xpos[base, 0]
-        # central difference over the periodic cycle: d(x)/dφ / T
-        velocity = (np.roll(feet, -1, 0) - np.roll(feet, 1, 0)) * PHASE_SAMPLES / 2 / ref["period"][:, None]
+        # central difference over the periodic cycle: d(x)/dφ · dφ/dt (negative dφ/dt backward)
+        velocity = (np.roll(feet, -1, 0) - np.roll(feet, 1, 0)) * PHASE_SAMPLES / 2 * ref["phase_rate"][:, None]
         stance = ref["contact_ref"] > 0.5
         out[i] = -velocity[stance].mean() if stance.any() else 0.0
     return out
@@ -64,7 +64,7 @@ def speed_map(generator, model: mujoco.MjModel, bridge_speed: float, num: int = 
     v_th = generator.cfg.v_th
     top = float(generator.anchors[-1])
     gait = np.linspace(v_th, top, num)
-    implied = np.maximum.accumulate(stride_speed(generator, model, gait))
+    implied = np.maximum.accumulate(stride_speed(generator, model, gait))  # forward: the map is for |command|
     if bridge_speed <= v_th or bridge_speed >= implied[-1]:
         raise ValueError(f"gait.calibration_bridge_speed {bridge_speed} must lie in (v_th {v_th}, the fastest "
                          f"stride speed {implied[-1]:.3f})")
@@ -76,7 +76,7 @@ def speed_map(generator, model: mujoco.MjModel, bridge_speed: float, num: int = 
     return commands[keep], gaits[keep]
 
 
-def stride_report(cfg, speeds=(0.2, 0.3, 0.4, 0.5, 0.6, 0.8, 1.0)) -> dict:
+def stride_report(cfg, speeds=(-0.5, -0.3, -0.2, 0.2, 0.3, 0.4, 0.5, 0.6, 0.8, 1.0)) -> dict:
     """`prior gait stride`: the stride speed of the raw and the calibrated reference per command speed."""
     from prior_common.gait.generator import GaitGenerator
     from prior_common.robot.z1 import build_model
@@ -89,7 +89,7 @@ def stride_report(cfg, speeds=(0.2, 0.3, 0.4, 0.5, 0.6, 0.8, 1.0)) -> dict:
     calibrated = stride_speed(gen, model, speeds)
     return {"command_mps": speeds.round(3).tolist(), "stride_raw_mps": raw.round(3).tolist(),
             "stride_calibrated_mps": calibrated.round(3).tolist(),
-            "gait_speed_calibrated_mps": gen.warp(speeds).round(3).tolist(),
+            "gait_speed_calibrated_mps": (np.sign(speeds) * gen.warp(np.abs(speeds))).round(3).tolist(),
             "bridge_speed_mps": cfg.calibration_bridge_speed}
 
 

@@ -6,7 +6,11 @@ Per env, from the command (vx, vy, wz):
                nominal speeds; l = the last anchor ≤ s, u = the next one
   blend        α = clip((s − u_l)/(u_u − u_l + ε), 0, 1)    (α = 0 above the fastest template)
   period       T = (1 − α) T_l + α T_u
-  phase        φ ← (φ + Δt/T) mod 1
+  direction    d = −1 for a backward command (vx < 0), else +1
+  phase        φ ← (φ + d·Δt/T) mod 1: backward commands play the templates backward in time, so
+               the stance feet move forward relative to the pelvis and the stride moves the base
+               backward (the gait speed s is unsigned); the lateral and yaw offsets flip their
+               amplitude with d so that they still push the base the commanded way
   reference    θ_d(φ) = (1 − α) θ_l(φ) + α θ_u(φ) + lateral/yaw offsets (config.py)
                θ_l(φ): linear interpolation of the template's P+1 phase samples
   calibrated   optionally s ← interp(s, speed map) above v_th first (calibration.py)
@@ -21,6 +25,7 @@ Outputs (N = num_envs; all float64 numpy arrays, angles in rad):
   dtheta_d (N, 12)                 change of theta_d over the last step (rad per control step);
                                    after reset: theta_dot_d · dt
   theta_dot_d (N, 12)              dθ_d/dt from the templates' periodic derivative (rad/s)
+  phase_rate (N,)                  dφ/dt = d/T (1/s), negative for backward commands
   contact_ref (N, 2)               r^L(φ), r^R(φ) in {0, 1} (left, right)
   contact_ref_soft (N, 2)          the same with Gaussian edges of width contact_softness, [0, 1]
   stance_ratio (N,)                ρ(v) = mean over feet of the stance fraction
@@ -113,6 +118,11 @@ class GaitGenerator:
         alpha = np.where(hi > lo, np.clip((s - self._anchor[lo]) / gap, 0.0, 1.0), 0.0)
         return lo, hi, alpha, s
 
+    @staticmethod
+    def direction_of(commands: np.ndarray) -> np.ndarray:
+        """+1, or −1 where the command walks backward (vx < 0): the sign of dφ/dt."""
+        return np.where(np.asarray(commands, float).reshape(-1, 3)[:, 0] < 0, -1.0, 1.0)
+
     def period_for(self, commands: np.ndarray) -> np.ndarray:
         lo, hi, a, _ = self.blend(commands)
         return (1 - a) * self._period[lo] + a * self._period[hi]
@@ -137,8 +147,9 @@ class GaitGenerator:
 
         a2 = a[:, None]
         theta = mix(sample(self._theta, lo), sample(self._theta, hi))
-        theta_dot = mix(sample(self._theta_dot, lo), sample(self._theta_dot, hi))
-        self._add_turn_offsets(theta, theta_dot, phase, commands, lo, a, period)
+        direction = self.direction_of(commands)
+        theta_dot = mix(sample(self._theta_dot, lo), sample(self._theta_dot, hi)) * direction[:, None]
+        self._add_turn_offsets(theta, theta_dot, phase, commands, lo, a, period, direction)
 
         # Standing's windows (σ = 0.5) cover the whole cycle wherever they are centred; blending from its
         # μ = (0.5, 0.5) would move the two feet's windows by different amounts, so they would not be
@@ -152,19 +163,21 @@ class GaitGenerator:
         soft = np.clip(_normal_cdf((sigma - dist) / soft_w) + _normal_cdf((sigma - (1 - dist)) / soft_w), 0, 1)
         return {
             "theta_d": theta, "theta_dot_d": theta_dot, "period": period, "gait_speed": s,
+            "phase_rate": direction / period,
             "contact_ref": contact, "contact_ref_soft": soft,
             "stance_ratio": (2 * sigma).mean(axis=1), "standing": s <= self.cfg.v_th,
         }
 
-    def _add_turn_offsets(self, theta, theta_dot, phase, commands, lo, a, period):
-        """Hip roll/yaw offsets for lateral and yaw commands (config.py), faded out toward standing."""
+    def _add_turn_offsets(self, theta, theta_dot, phase, commands, lo, a, period, direction):
+        """Hip roll/yaw offsets for lateral and yaw commands (config.py), faded out toward standing.
+        Played backward in time (direction −1) an offset would push the other way, so its sign flips."""
         cfg = self.cfg
-        walk = np.where(lo == 0, a, 1.0)  # 0 when standing, 1 from the slowest walk up
+        walk = np.where(lo == 0, a, 1.0) * direction  # 0 when standing, ±1 from the slowest walk up
         roll_amp = walk * cfg.lateral_gain * commands[:, 1] * period / (4 * cfg.robot_leg_length_m)
         yaw_amp = walk * cfg.yaw_gain * commands[:, 2] * period / 4
         for side, leg_phase in (("left", phase), ("right", phase - 0.5)):
             c, s = np.cos(2 * np.pi * leg_phase), np.sin(2 * np.pi * leg_phase)
-            rate = -2 * np.pi * s / period
+            rate = -2 * np.pi * s * direction / period  # d/dt of cos(2π φ(t))
             for joint, amp, sign in (("hip_roll", roll_amp, 1), ("ankle_roll", roll_amp, -1), ("hip_yaw", yaw_amp, 1)):
                 j = _J[f"{side}_{joint}"]
                 theta[:, j] += sign * amp * c
@@ -190,7 +203,7 @@ class GaitGenerator:
         commands = np.asarray(commands, float).reshape(self.num_envs, 3)
         prev = self._out["theta_d"]
         self._commands = commands.copy()
-        self._phase = np.mod(self._phase + self.dt / self.period_for(commands), 1.0)
+        self._phase = np.mod(self._phase + self.dt * self.direction_of(commands) / self.period_for(commands), 1.0)
         self._out = self.evaluate(self._phase, commands)
         self._dtheta = self._out["theta_d"] - prev
 

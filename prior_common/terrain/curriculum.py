@@ -35,7 +35,7 @@ class TerrainCurriculum:
         """Move the given envs at the end of their episodes and return their new (levels, cols).
 
         distance_walked: horizontal distance from the episode's start; commanded_distance: |v_cmd| times the
-        episode duration. Promote past half a tile; demote below half the commanded distance (unless promoted);
+        maximum episode length (not the time the episode lasted, so an early fall demotes). Promote past half a tile; demote below half the commanded distance (unless promoted);
         past the top level, go to a random level; never below 0.
         """
         env_ids = np.asarray(env_ids, dtype=np.int64)

@@ -289,14 +289,30 @@ def test_promotion_through_a_time_out_in_step():
 def test_demotion_below_half_the_commanded_distance():
     env = _curriculum_env()
     env.curriculum.levels[:] = 2
-    env.reset_ids(np.array([0, 1]))  # fresh episodes: nothing walked, nothing commanded → no change
+    env.reset()  # a restart: placed at level 2, not judged
     assert list(env.curriculum.levels) == [2, 2] and list(env.tile[:, 0]) == [2, 2]
-    env.commands[:] = (1.0, 0.0, 0.0)
-    env.episode_length[:] = 250  # 5 s at 1 m/s: 5 m commanded
-    _walk(env, 1, 3.0)  # env 0 stood still (0 < 2.5: demote); env 1 walked 3 m (keep)
+    # 0.3 m/s over the 20 s episode length: 6 m commanded, demoted below 3 m
+    env.commands[:] = (0.3, 0.0, 0.0)
+    env.episode_length[:] = 125  # both fell after 2.5 s
+    _walk(env, 0, 0.75)  # env 0 tracked the command perfectly, then fell early: demoted
+    _walk(env, 1, 3.5)  # env 1 covered more than half of the episode's commanded distance: kept
     env.reset_ids(np.array([0, 1]))
     assert list(env.curriculum.levels) == [1, 2]
     assert env.tile[0, 0] == 1
+
+
+def test_a_restart_is_not_judged_by_the_curriculum():
+    env = _curriculum_env()
+    env.curriculum.levels[:] = 2
+    env.reset()
+    env.commands[:] = (1.0, 0.0, 0.0)
+    env.episode_length[:] = 50
+    env.reset()  # the learner restarts every env (membership change): no episode was judged
+    assert list(env.curriculum.levels) == [2, 2]
+    env.commands[:] = (1.0, 0.0, 0.0)
+    env.episode_length[:] = 50
+    env.reset_ids(np.array([0]))  # the same state at the end of an episode is judged: demoted
+    assert list(env.curriculum.levels) == [1, 2]
 
 
 def test_past_the_top_level_goes_to_a_valid_level():

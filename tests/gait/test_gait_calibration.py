@@ -86,3 +86,56 @@ def test_stride_command_prints_json_and_writes_a_plot(tmp_path, capsys):
     np.testing.assert_allclose(report["stride_calibrated_mps"], report["command_mps"], rtol=0.02)
     assert report["stride_raw_mps"][report["command_mps"].index(0.5)] < 0.47
     assert png.stat().st_size > 10_000
+
+
+def _stepped_stride(gen, model, command, seconds=3.0):
+    """Base speed the stance feet push at while the generator is stepped in time under `command`
+    (forward kinematics of the robot's legs, pelvis held): independent of the phase-rate bookkeeping."""
+    import mujoco
+
+    from prior_common.gait.calibration import _robot_parts
+
+    legs, feet, base = _robot_parts(model)
+    data = mujoco.MjData(model)
+    gen.reset(commands=np.tile(command, (gen.num_envs, 1)))
+    previous, pushed, steps = None, 0.0, int(seconds / gen.dt)
+    for _ in range(steps):
+        gen.step(np.tile(command, (gen.num_envs, 1)))
+        data.qpos[:] = model.qpos0
+        data.qpos[legs] = gen.theta_d[0]
+        mujoco.mj_kinematics(model, data)
+        x = data.geom_xpos[feet, 0] - data.xpos[base, 0]
+        if previous is not None:
+            stance = gen.contact_ref[0] > 0.5
+            pushed += -(x - previous)[stance].mean() if stance.any() else 0.0
+        previous = x
+    return pushed / (steps * gen.dt)
+
+
+@pytest.mark.parametrize("calibrate", [False, True])
+def test_the_reference_strides_in_the_commanded_direction(robot, calibrate):
+    """Backward commands play the templates backward: the stride moves the base backward."""
+    gen = _generator(robot, calibrate)
+    forward = _stepped_stride(gen, robot, [0.3, 0.0, 0.0])
+    backward = _stepped_stride(gen, robot, [-0.3, 0.0, 0.0])
+    assert forward > 0.1 and backward < -0.1
+    assert backward == pytest.approx(-forward, rel=0.15)
+    # the signed proxy that `prior gait stride` reports agrees
+    signed = stride_speed(gen, robot, [-0.3, 0.3])
+    assert signed[0] < 0 < signed[1]
+    np.testing.assert_allclose(signed, [backward, forward], rtol=0.15)
+
+
+def test_backward_reference_keeps_its_contact_windows_and_derivative(robot):
+    gen = GaitGenerator(None, GaitConfig(), num_envs=2, dt=0.02)
+    phase = np.array([0.1, 0.6])
+    fwd = gen.evaluate(phase, np.array([[0.4, 0.1, 0.3]] * 2))
+    back = gen.evaluate(phase, np.array([[-0.4, 0.1, 0.3]] * 2))
+    np.testing.assert_array_equal(fwd["contact_ref"], back["contact_ref"])
+    np.testing.assert_allclose(back["phase_rate"], -fwd["phase_rate"])
+    # theta_dot_d is the time derivative of theta_d along the backward-running phase (the templates'
+    # periodic derivative, so close to, not equal to, the difference of the interpolated samples)
+    h = 1e-4
+    ahead = gen.evaluate(phase + h * back["phase_rate"], np.array([[-0.4, 0.1, 0.3]] * 2))
+    difference = ((ahead["theta_d"] - back["theta_d"]) / h).ravel()
+    assert np.corrcoef(difference, back["theta_dot_d"].ravel())[0, 1] > 0.95
