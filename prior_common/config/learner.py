@@ -72,6 +72,10 @@ class LearnerConfig(BaseModel):
         "more passes over them (one without gradient), ≈ +75 % update time at 1.0 and ≈ +33 % at 0.25 (flat-blind, 384 envs)")
 
     # Networks
+    actor: Literal["estimator", "privileged"] = Field(
+        default="estimator", description="estimator: PRIOR's policy, the actor on [o_t, e_t, phase] with the GRU "
+        "state estimator on the H1/H2 histories; privileged: the terrain teacher, an MLP on [o_t, v_t, m_t, phase] "
+        "(true base velocity and height scan; no estimator, no depth), the policy the student is distilled from")
     actor_hidden_dims: list[int] = Field(default=[512, 256, 128], description="actor MLP on [o_t, e_t, phase] (209-D)")
     critic_hidden_dims: list[int] = Field(default=[512, 256, 128], description="critic MLP on [v_t, o_t, m_t, phase]")
     activation: str = Field(default="elu", description="activation of all MLPs and the CNN")

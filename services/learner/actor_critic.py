@@ -5,18 +5,24 @@ Gaussian with a learnable state-independent std (rsl-rl's GaussianDistribution).
 the state estimator, which lives inside the actor, so PPO and the estimator loss train it in one pass.
 
 Critic: [v_t (3), o_t (45), m_t (187), phase (1)] -> MLP -> V (privileged, not recurrent).
+
+Teacher (learner.actor = "privileged", `TeacherActor`): the actor reads what the critic reads,
+[o_t, v_t, m_t, phase] (236) -> MLP -> 12; its "estimator" is the truth (`PrivilegedState`:
+e_t = [v_t, m_t], no parameters), so rollouts, the update, the viewer's m̂ and the mirror loss run
+through the same code as PRIOR's actor. `build_actor` picks by the config.
 """
 
 from __future__ import annotations
 
 import torch
+import torch.nn as nn
 from rsl_rl.models import MLPModel
 from rsl_rl.modules import GaussianDistribution
 from tensordict import TensorDict
 
 from prior_common.config.learner import LearnerConfig
 
-from .estimator import StateEstimator
+from .estimator import VELOCITY_DIM, StateEstimator
 from .obs_layout import BASE_LIN_VEL, DEPTH_HISTORY, HEIGHT_SCAN, PHASE, PROPRIO, PROPRIO_HISTORY, ObsDims
 
 CRITIC_KEYS = [BASE_LIN_VEL, PROPRIO, HEIGHT_SCAN, PHASE]
@@ -38,6 +44,7 @@ class PriorActor(MLPModel):
     """
 
     is_recurrent: bool = True
+    privileged_keys: tuple[str, ...] = ()  # observation keys besides proprio, phase and depth the actor reads
 
     def __init__(self, dims: ObsDims, cfg: LearnerConfig) -> None:
         self._estimate_dim = cfg.estimate_dim  # read by _get_latent_dim during MLPModel.__init__
@@ -112,3 +119,73 @@ class PriorCritic(MLPModel):
     def forward(self, obs: TensorDict, masks: torch.Tensor | None = None, hidden_state: torch.Tensor | None = None,
                 stochastic_output: bool = False) -> torch.Tensor:
         return super().forward(obs, masks, hidden_state, stochastic_output).float()
+
+
+class PrivilegedState(nn.Module):
+    """The teacher's stand-in for the state estimator: e_t = [v_t, m_t], the true base velocity and
+    height scan. No parameters, no memory (a one-wide hidden state keeps the recurrent bookkeeping
+    of rollouts and storage unchanged), no loss."""
+
+    uses_depth = False
+    height_decoder = None
+    depth_history_length = 1
+
+    def __init__(self, dims: ObsDims) -> None:
+        super().__init__()
+        self.proprio_history_length = 1
+        self.height_scan_dim = dims.height_scan
+        self.gru_dim = 1
+
+    def initial_hidden(self, num_envs: int, device: torch.device | str = "cpu") -> torch.Tensor:
+        return torch.zeros(1, num_envs, 1, device=device)
+
+    def split(self, estimate: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """e_t -> (v_t, an empty latent, m_t)."""
+        v, m = torch.split(estimate, [VELOCITY_DIM, self.height_scan_dim], dim=-1)
+        return v, v[..., :0], m
+
+    def decode_height(self, estimate: torch.Tensor) -> torch.Tensor:
+        return self.split(estimate)[2]
+
+    def losses(self, estimate: torch.Tensor, targets: TensorDict) -> dict[str, torch.Tensor]:
+        return {"total": torch.zeros((), device=estimate.device)}
+
+
+class TeacherActor(PriorActor):
+    """The privileged terrain teacher (module docstring): MLP on [o_t, v_t, m_t, phase]."""
+
+    is_recurrent = False
+    privileged_keys = (BASE_LIN_VEL, HEIGHT_SCAN)
+
+    def __init__(self, dims: ObsDims, cfg: LearnerConfig) -> None:
+        if cfg.use_depth:
+            raise ValueError("learner.actor 'privileged' (the teacher) reads no depth: set learner.use_depth false")
+        if cfg.proprio_history_length != 1:
+            raise ValueError("learner.actor 'privileged' reads o_t only: set learner.proprio_history_length 1")
+        self._privileged_dim = dims.base_lin_vel + dims.height_scan
+        MLPModel.__init__(self, TensorDict({PROPRIO: torch.zeros(1, dims.proprio), PHASE: torch.zeros(1, dims.phase)},
+                                           batch_size=[1]),
+                          {"actor": [PROPRIO, PHASE]}, "actor", dims.num_actions, cfg.actor_hidden_dims,
+                          cfg.activation, obs_normalization=False,
+                          distribution_cfg={"class_name": GaussianDistribution, "init_std": cfg.init_noise_std,
+                                            "std_type": "scalar"})
+        self.dims = dims
+        self.estimator = PrivilegedState(dims)
+        self.detach_estimate = False
+        self.estimate = None
+        self.hidden_out = None
+
+    def _get_latent_dim(self) -> int:
+        return self.obs_dim + self._privileged_dim
+
+    def get_latent(self, obs: TensorDict, masks: torch.Tensor | None = None, hidden_state: torch.Tensor | None = None,
+                   dones: torch.Tensor | None = None) -> torch.Tensor:
+        proprio = obs[PROPRIO_HISTORY][..., -1, :]
+        self.estimate = torch.cat([obs[BASE_LIN_VEL], obs[HEIGHT_SCAN]], dim=-1)
+        self.hidden_out = None if dones is not None else torch.zeros(1, proprio.shape[0], 1, device=proprio.device)
+        return torch.cat([proprio, self.estimate.to(obs[PHASE].dtype), obs[PHASE]], dim=-1)
+
+
+def build_actor(dims: ObsDims, cfg: LearnerConfig) -> PriorActor:
+    """PRIOR's actor (estimator) or the privileged teacher, as learner.actor says."""
+    return (TeacherActor if cfg.actor == "privileged" else PriorActor)(dims, cfg)

@@ -24,7 +24,7 @@ import torch
 
 from prior_common.config.learner import LearnerConfig
 
-from .actor_critic import PriorActor
+from .actor_critic import PriorActor, build_actor
 from .obs_layout import ObsDims
 
 CHECKPOINT_FORMAT = "prior-learner/1"
@@ -88,7 +88,7 @@ def actor_from_checkpoint(ckpt: dict[str, Any]) -> tuple[PriorActor, LearnerConf
     """Rebuild the actor (estimator included) with the checkpoint's weights, in eval mode on the CPU."""
     cfg = LearnerConfig.model_validate_json(ckpt["learner_config"])
     dims = ObsDims.from_json(ckpt["obs_dims"])
-    actor = PriorActor(dims, cfg)
+    actor = build_actor(dims, cfg)
     actor.load_state_dict(ckpt["actor_state_dict"])
     actor.eval()
     return actor, cfg, dims

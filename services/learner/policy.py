@@ -82,6 +82,8 @@ class InferencePolicy:
         if self.depth_history is not None:
             depth = torch.as_tensor(obs[DEPTH], device=self.device)
             stacks[DEPTH_HISTORY] = self.depth_history.push(depth, self.new_episode).float()
+        for key in self.actor.privileged_keys:  # the teacher's true base velocity and height scan
+            stacks[key] = torch.as_tensor(obs[key], device=self.device, dtype=torch.float32)
         self.new_episode[:] = False
         return TensorDict(stacks, batch_size=[self.num_envs], device=self.device)
 
@@ -140,7 +142,7 @@ class SymmetricPolicy(InferencePolicy):
 
     def mirrored_observation(self, obs: Mapping[str, torch.Tensor | np.ndarray]) -> dict[str, torch.Tensor]:
         """The observation of the mirrored robot (the frames the actor reads)."""
-        keys = [PROPRIO, PHASE] + ([DEPTH] if self.depth_history is not None else [])
+        keys = [PROPRIO, PHASE] + ([DEPTH] if self.depth_history is not None else []) + list(self.actor.privileged_keys)
         return self.mirror.observation({key: torch.as_tensor(obs[key], device=self.device) for key in keys})
 
     @torch.no_grad()

@@ -175,7 +175,8 @@ class PriorPPO(PPO):
     def mirror_observations(self, obs: TensorDict) -> TensorDict:
         """The actor inputs of the mirrored robot: proprio history through the mirror map, phase half a
         cycle on, depth flipped left-right (the camera sits on the sagittal plane)."""
-        keys = [PROPRIO_HISTORY, PHASE] + ([DEPTH_HISTORY] if self.actor.estimator.uses_depth else [])
+        keys = ([PROPRIO_HISTORY, PHASE] + ([DEPTH_HISTORY] if self.actor.estimator.uses_depth else [])
+                + list(self.actor.privileged_keys))
         mirrored = self.mirror.observation({key: obs[key] for key in keys})
         return TensorDict(mirrored, batch_size=obs.batch_size, device=obs.device)
 

@@ -33,7 +33,7 @@ from tensordict import TensorDict
 
 from prior_common.config.learner import LearnerConfig
 
-from .actor_critic import PriorActor, PriorCritic
+from .actor_critic import PriorCritic, build_actor
 from .checkpoint import CHECKPOINT_FORMAT, LATEST, atomic_save, load_checkpoint
 from .obs_layout import ObsDims
 from .policy import InferencePolicy, make_inference_policy
@@ -115,7 +115,7 @@ class LearnerRunner:
         self._wait_for_envs()
         obs = as_tensordict(env.get_observations())
         self.dims = ObsDims.from_observations(obs, cfg.use_depth, int(getattr(env, "num_actions", 12)))
-        self.actor = PriorActor(self.dims, cfg).to(self.device)
+        self.actor = build_actor(self.dims, cfg).to(self.device)
         self.critic = PriorCritic(self.dims, cfg).to(self.device)
         self.num_envs = int(env.num_envs)
         self._playing = False  # play(): deterministic acting only
@@ -329,7 +329,7 @@ class LearnerRunner:
     def _rollout_buffers(self, num_envs: int) -> tuple[PriorRolloutStorage, InferencePolicy]:
         storage = PriorRolloutStorage(num_envs, self.cfg.num_steps_per_env, self.dims,
                                       self.cfg.proprio_history_length, self.cfg.depth_history_length,
-                                      self.cfg.estimator.gru_dim, self.cfg.use_depth, device="cpu")
+                                      self.actor.estimator.gru_dim, self.cfg.use_depth, device="cpu")
         return storage, self._inference_policy(num_envs)
 
     def _inference_policy(self, num_envs: int) -> InferencePolicy:

@@ -1,0 +1,16 @@
+# The privileged terrain teacher (issue 16's first stage): flat-blind's walking recipe (rewards, gait
+# calibration, mirror loss and mirror-averaged acting) on the paper's terrain curriculum, with an MLP
+# actor that reads the true base velocity and height scan instead of estimating them. No depth is
+# cast, so a step costs about what a blind step costs; the perceptive student is distilled from it.
+base: flat-blind
+name: terrain-teacher
+env:
+  num_envs: 384
+  curriculum: true
+terrain:
+  proportions: {pyramid_stairs: 0.2, inverted_stairs: 0.2, boxes: 0.2, plane: 0.1, gaps: 0.0}
+  cols: 20
+  max_boxes: 48
+learner:
+  actor: privileged
+  proprio_history_length: 1
