@@ -1,15 +1,4 @@
-"""Arguments several commands share."""
+"""Shared CLI helpers (the --preset/--set arguments live in prior_common.config.cli_args, beside the
+config they build, so the services use them without importing prior_cli)."""
 
-from __future__ import annotations
-
-
-def add_preset_args(p, default: str = "cpu-small") -> None:
-    p.add_argument("--preset", default=default, help="preset name (prior_common/config/presets) or a YAML/JSON path")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config field, e.g. --set env.num_envs=128 (repeatable)")
-
-
-def load_config(args):
-    from prior_common.config import dotted_overrides, load_preset
-
-    return load_preset(args.preset, dotted_overrides(args.overrides))
+from prior_common.config.cli_args import DEFAULT_PRESET, add_preset_args, load_config  # noqa: F401

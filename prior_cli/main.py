@@ -28,6 +28,7 @@ COMMAND_MODULES = (
     "prior_cli.policy",  # policy-server
     "prior_cli.ship",  # ship
     "prior_cli.up",  # up
+    "prior_cli.config_cmd",  # config show
 )
 
 

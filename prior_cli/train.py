@@ -13,7 +13,7 @@ def register(sub) -> None:
     p.add_argument("--iterations", type=int, default=None, help="stop after this many iterations in total")
     p.add_argument("--resume", action="store_true", help="continue from <out>/checkpoints/latest.pt")
     p.add_argument("--threads", type=int, default=None, help="MuJoCo threads (default: the preset's)")
-    add_preset_args(p, default="flat-blind")
+    add_preset_args(p)
     p.set_defaults(func=cmd_train)
 
 

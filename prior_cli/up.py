@@ -12,7 +12,6 @@ import sys
 import time
 
 from prior_cli.common import add_preset_args
-from services.learner.policies import DEFAULT_POLICY
 
 
 def register(sub) -> None:
@@ -35,7 +34,7 @@ def register(sub) -> None:
                         "one) so the viewer shows it walking")
     p.add_argument("--play-seconds", type=float, default=None, help=argparse.SUPPRESS)
     p.add_argument("--zenoh-config", default=None, help="a Zenoh json5 file (auth, TLS) passed to every process")
-    add_preset_args(p, default=DEFAULT_POLICY)  # the shipped policy: training starts from a walking Z1
+    add_preset_args(p)  # the default preset's shipped policy: training starts from a walking Z1
     p.set_defaults(func=cmd_up)
 
 

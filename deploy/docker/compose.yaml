@@ -21,7 +21,7 @@ services:
 
   learner:
     <<: *prior
-    command: ["learner", "--connect", "tcp/router:7447", "--preset", "${PRIOR_PRESET:-cpu-small}", "--out", "/runs/compose"]
+    command: ["learner", "--connect", "tcp/router:7447", "--preset", "${PRIOR_PRESET:-flat-blind}", "--out", "/runs/compose"]
     depends_on: [router]
     volumes: ["../../runs:/runs"]
     restart: "no"
@@ -29,7 +29,7 @@ services:
   sim-server:
     <<: *prior
     command: ["sim-server", "--envs", "${PRIOR_ENVS_PER_SERVER:-64}", "--threads", "${PRIOR_THREADS:-2}",
-              "--preset", "${PRIOR_PRESET:-cpu-small}"]
+              "--preset", "${PRIOR_PRESET:-flat-blind}"]
     depends_on: [router]
     deploy:
       replicas: 2

@@ -40,10 +40,38 @@ class EstimatorConfig(BaseModel):
     max_grad_norm: float = Field(default=1.0, description="gradient-norm clip applied to the estimator's parameters")
 
 
+class DistillationConfig(BaseModel):
+    """DAgger from a privileged teacher (learner.algorithm = "distillation"): the student acts, the teacher
+    labels the states it visits with its mean action, loss = MSE(student mean, teacher mean) + the
+    estimator's terms (so e_t keeps its meaning: v̂, m̂, ô_{t+1})."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    teacher: str | None = Field(
+        default=None, description="the teacher: a checkpoint file, run folder or shipped policy name of a "
+        "learner.actor = privileged policy (e.g. terrain-teacher)")
+    learning_rate: float = Field(default=5e-4, gt=0, description="Adam learning rate of the student")
+    num_learning_epochs: int = Field(default=2, ge=1, description="epochs over each rollout")
+    num_mini_batches: int = Field(default=4, ge=1, description="mini-batches of env columns per epoch")
+    max_grad_norm: float = Field(default=1.0, gt=0, description="gradient-norm clip of the student")
+    loss_type: Literal["mse", "huber"] = Field(default="mse", description="behaviour loss to the teacher's mean")
+    teacher_action_iterations: int = Field(
+        default=0, ge=0, description="the first this many iterations the teacher's actions drive the env (DAgger "
+        "β = 1: the states a good walker visits), then the student's")
+    action_noise_std: float = Field(
+        default=0.0, ge=0, description="Gaussian noise added to the acting actions during collection (wider state "
+        "coverage); the loss always uses the noise-free means")
+
+
 class LearnerConfig(BaseModel):
     """PPO on rsl-rl with the PRIOR state estimator and an asymmetric actor-critic."""
 
     model_config = ConfigDict(extra="forbid")
+
+    algorithm: Literal["ppo", "distillation"] = Field(
+        default="ppo", description="ppo: PRIOR's single-stage PPO + estimator; distillation: DAgger of this actor from "
+        "a privileged teacher (learner.distillation)")
+    distillation: DistillationConfig = Field(default_factory=DistillationConfig)
 
     # Rollout and PPO (Isaac Lab humanoid rough-terrain settings)
     num_steps_per_env: int = Field(default=24, ge=1, description="rollout length per env per iteration")

@@ -59,21 +59,21 @@ def bench_learner(num_envs: int = 1024, cfg: LearnerConfig | None = None, infere
 
 def register_bench(bench_subparsers) -> None:
     """`prior bench learner --envs N [--json] [--preset P] [--set k=v]` (prior_cli/bench.py calls this)."""
-    from prior_cli.common import add_preset_args
+    from prior_common.config.cli_args import add_preset_args
 
     p = bench_subparsers.add_parser("learner",
                                    help="learner inference/update throughput (synthetic obs), fp32 and bf16")
     p.add_argument("--envs", type=int, default=1024, help="envs per batch (default 1024, the paper's)")
     p.add_argument("--inference-steps", type=int, default=10, help="timed InferencePolicy.act calls")
     p.add_argument("--json", action="store_true", help="print the JSON object only")
-    add_preset_args(p, default="paper")
+    add_preset_args(p)
     p.set_defaults(func=cmd_bench_learner)
 
 
 def cmd_bench_learner(args) -> int:
     import json
 
-    from prior_cli.common import load_config
+    from prior_common.config.cli_args import load_config
 
     cfg = load_config(args).learner
     result = bench_learner(args.envs, cfg, args.inference_steps)

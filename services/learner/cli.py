@@ -12,7 +12,7 @@ import argparse
 
 
 def register(subparsers) -> None:
-    from prior_cli.common import add_preset_args
+    from prior_common.config.cli_args import add_preset_args
 
     p = subparsers.add_parser("learner", help="train over Zenoh: embedded router, sim servers connect to it")
     p.add_argument("--listen", default=None, metavar="ENDPOINT",
@@ -48,7 +48,7 @@ def register(subparsers) -> None:
 
 def learner_config_from_args(args: argparse.Namespace):
     """The run's PriorConfig with --precision / --device applied to its learner section."""
-    from prior_cli.common import load_config
+    from prior_common.config.cli_args import load_config
 
     cfg = load_config(args)
     updates = {k: v for k, v in (("precision", args.precision), ("device", args.device)) if v is not None}
@@ -74,7 +74,7 @@ def cmd_learner(args: argparse.Namespace) -> int:
         session = open_session("client", connect=args.connect, config_file=args.zenoh_config)
     else:
         session = open_router(args.listen, config_file=args.zenoh_config)
-    env = RemoteVecEnv(session, min_servers=args.min_servers, wait_for_servers_s=args.wait_servers)
+    env = RemoteVecEnv(session, min_servers=args.min_servers, wait_for_servers_s=args.wait_servers, preset=cfg.name)
     env.sync_membership()
     # status on prior/learner/status; estimates for the env each sim server streams (it follows select messages)
     on_iteration, on_estimates = make_publishers(session, env)

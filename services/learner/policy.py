@@ -52,7 +52,7 @@ class InferencePolicy:
         if estimator.uses_depth:
             assert dims.depth is not None
             self.depth_history = FrameHistory(num_envs, estimator.depth_history_length, dims.depth,
-                                              dtype=DEPTH_STORAGE_DTYPE, device=self.device)
+                                              dtype=DEPTH_STORAGE_DTYPE, device=self.device, distinct=True)
         self.hidden = estimator.initial_hidden(num_envs, self.device)
         self.new_episode = torch.ones(num_envs, dtype=torch.bool, device=self.device)
         self.estimate: torch.Tensor | None = None  # e_t of the last act, (N, 163)

@@ -31,12 +31,10 @@ from tensordict import TensorDict
 from prior_common.config.learner import LearnerConfig
 
 from .actor_critic import PriorActor, PriorCritic
-from .estimator import NEXT_PROPRIO, NEXT_VALID
 from .mirror import Mirror
-from .obs_layout import (BASE_LIN_VEL, DEPTH, DEPTH_HISTORY, HEIGHT_SCAN, PHASE, PROPRIO, PROPRIO_CLEAN,
-                         PROPRIO_HISTORY)
+from .obs_layout import DEPTH_HISTORY, PHASE, PROPRIO_HISTORY
 from .policy import InferencePolicy, autocast_context
-from .storage import PriorRolloutStorage
+from .storage import PriorRolloutStorage, step_record
 
 
 class PriorPPO(PPO):
@@ -81,15 +79,10 @@ class PriorPPO(PPO):
 
     def process_env_step(self, obs: TensorDict, rewards: torch.Tensor, dones: torch.Tensor, extras: dict) -> None:
         """Record the step with the estimator's next-step target, then restart histories of done envs."""
-        current = self.transition.observations
-        assert current is not None
+        assert self.transition.observations is not None
         done = dones.to(self.device).reshape(-1).bool()
-        step_obs = {key: current[key] for key in (PROPRIO, PHASE, HEIGHT_SCAN, BASE_LIN_VEL)}
-        if self.policy.depth_history is not None:
-            step_obs[DEPTH] = current[DEPTH]
-        step_obs[NEXT_PROPRIO] = obs[PROPRIO_CLEAN]
-        step_obs[NEXT_VALID] = (~done).float().unsqueeze(-1).to(current[PROPRIO].device)
-        self.transition.observations = TensorDict(step_obs, batch_size=current.batch_size)
+        self.transition.observations = step_record(self.transition.observations, obs, done,
+                                                   self.policy.depth_history is not None)
         super().process_env_step(obs, rewards.to(self.device), done, extras)
         self.policy.mark_done(done)
 
@@ -98,14 +91,7 @@ class PriorPPO(PPO):
         st = self.storage
         with torch.no_grad(), autocast_context(self.device, self.precision):
             last_values = self.critic(obs.to(self.device)).to(st.device)
-        advantage = 0
-        for step in reversed(range(st.num_transitions_per_env)):
-            next_values = last_values if step == st.num_transitions_per_env - 1 else st.values[step + 1]
-            next_is_not_terminal = 1.0 - st.dones[step].float()
-            delta = st.rewards[step] + next_is_not_terminal * self.gamma * next_values - st.values[step]
-            advantage = delta + next_is_not_terminal * self.gamma * self.lam * advantage
-            st.returns[step] = advantage + st.values[step]
-        st.advantages = st.returns - st.values
+        st.compute_gae(last_values, self.gamma, self.lam)
         if not self.normalize_advantage_per_mini_batch:
             st.advantages = (st.advantages - st.advantages.mean()) / (st.advantages.std() + 1e-8)
 

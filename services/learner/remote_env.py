@@ -90,12 +90,14 @@ class TransportStats:
 class RemoteVecEnv(VecEnv):
     def __init__(self, session: zenoh.Session, device: str | torch.device = "cpu", *, step_timeout_s: float = 10.0,
                  request_timeout_s: float = 30.0, min_servers: int = 0, wait_for_servers_s: float = 0.0,
-                 reply_limits: Limits = REPLY_LIMITS):
+                 reply_limits: Limits = REPLY_LIMITS, preset: str | None = None):
         """session: an open Zenoh session (the learner's router session or a client).
         step_timeout_s: a server that takes longer to answer a step is dropped.
         request_timeout_s: the same for info and reset (they carry the terrain and first obs).
         min_servers / wait_for_servers_s: wait up to this long for that many servers before the
-        first sync (the training loop also waits while num_envs is 0)."""
+        first sync (the training loop also waits while num_envs is 0).
+        preset: the learner's preset name; a server that runs another one is refused, by name."""
+        self.preset = preset
         self.session = session
         self.device = torch.device(device)
         self.step_timeout_s = step_timeout_s
@@ -196,6 +198,10 @@ class RemoteVecEnv(VecEnv):
         spec = {k: (f.shape, f.wire_dtype) for k, f in info.observation_spec.items()}
         if info.num_actions != NUM_ACTIONS:
             raise ProtocolError(f"num_actions {info.num_actions} != {NUM_ACTIONS}", field="num_actions",
+                                code="incompatible")
+        if self.preset is not None and info.preset != self.preset:
+            raise ProtocolError(f"sim server {info.server_id} runs preset {info.preset or '(unnamed)'!r}, this learner "
+                                f"{self.preset!r}: start both with the same --preset", field="preset",
                                 code="incompatible")
         reference = self._spec if self._spec is not None else spec
         if spec != reference:

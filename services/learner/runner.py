@@ -37,6 +37,7 @@ from .actor_critic import PriorCritic, build_actor
 from .checkpoint import CHECKPOINT_FORMAT, LATEST, atomic_save, load_checkpoint
 from .obs_layout import ObsDims
 from .policy import InferencePolicy, make_inference_policy
+from .distillation import PriorDistillation, load_teacher
 from .ppo import PriorPPO
 from .storage import PriorRolloutStorage
 
@@ -120,7 +121,7 @@ class LearnerRunner:
         self.num_envs = int(env.num_envs)
         self._playing = False  # play(): deterministic acting only
         storage, policy = self._rollout_buffers(self.num_envs)
-        self.alg = PriorPPO(self.actor, self.critic, storage, policy, cfg, self.device)
+        self.alg = self._algorithm(storage, policy)
         self.iteration = 0
         self._obs = obs
         self._columns_lost = False
@@ -241,6 +242,8 @@ class LearnerRunner:
         env_log = RolloutLog()
         step_reward_sum = 0.0
         env_device = getattr(self.env, "device", "cpu")
+        if isinstance(self.alg, PriorDistillation):
+            self.alg.iteration = self.iteration  # the teacher acts during its first iterations
         with torch.no_grad():
             for _ in range(self.cfg.num_steps_per_env):
                 actions = self.alg.act(obs)
@@ -326,6 +329,14 @@ class LearnerRunner:
             raise ValueError("the env's observation sizes changed; servers with another config joined?")
         return obs
 
+    def _algorithm(self, storage: PriorRolloutStorage, policy: InferencePolicy) -> PriorPPO | PriorDistillation:
+        """PPO (PRIOR's single stage) or DAgger from a privileged teacher, as learner.algorithm says."""
+        if self.cfg.algorithm == "distillation":
+            teacher, teacher_cfg = load_teacher(self.cfg.distillation.teacher, self.dims, self.device)
+            return PriorDistillation(self.actor, self.critic, teacher, storage, policy, self.cfg, self.device,
+                                     symmetric_teacher=teacher_cfg.symmetric_inference)
+        return PriorPPO(self.actor, self.critic, storage, policy, self.cfg, self.device)
+
     def _rollout_buffers(self, num_envs: int) -> tuple[PriorRolloutStorage, InferencePolicy]:
         storage = PriorRolloutStorage(num_envs, self.cfg.num_steps_per_env, self.dims,
                                       self.cfg.proprio_history_length, self.cfg.depth_history_length,
@@ -397,19 +408,22 @@ class LearnerRunner:
                   f"update {stats['update_s']:6.2f} s | est {losses.get('estimator/total', float('nan')):.4f} "
                   f"kl {losses.get('kl', float('nan')):.4f} lr {losses['learning_rate']:.1e} "
                   f"std {losses['action_std']:.3f}"
-                  + (f" sym {losses['symmetry']:.4f}" if "symmetry" in losses else ""), flush=True)
+                  + (f" sym {losses['symmetry']:.4f}" if "symmetry" in losses else "")
+                  + (f" bc {losses['behavior']:.4f} (rms {losses['action_error']:.3f})" if "behavior" in losses else ""),
+                  flush=True)
         writer = self._tensorboard()
         if writer is not None:
             it = stats["iteration"]
             for name, value in stats["env_log"].items():
                 writer.add_scalar(name, value, it)
-            for name in ("surrogate", "value", "entropy", "symmetry"):
+            for name in ("surrogate", "value", "entropy", "symmetry", "behavior", "action_error"):
                 if name in losses:
                     writer.add_scalar(f"loss/{name}", losses[name], it)
             for name, value in losses.items():
                 if name.startswith("estimator/"):
                     writer.add_scalar(name, value, it)
-            writer.add_scalar("policy/kl", losses["kl"], it)
+            if "kl" in losses:  # PPO
+                writer.add_scalar("policy/kl", losses["kl"], it)
             writer.add_scalar("policy/learning_rate", losses["learning_rate"], it)
             writer.add_scalar("policy/action_std", losses["action_std"], it)
             for name in ("mean_reward", "mean_episode_length", "mean_step_reward"):

@@ -7,9 +7,9 @@ returns and advantages (its GAE in PPO.compute_returns works on them unchanged) 
 estimator targets next_proprio_clean / next_valid.
 
 On top of it, this subclass keeps:
-- `proprio_frames` (H1 - 1 + T, N, 45) fp32 and `depth_frames` (H2 - 1 + T, N, H, W) fp16: one frame
-  per step plus the last H - 1 frames of the previous rollout; H1/H2 stacks are built by index at
-  update time (history.py), episode boundaries included;
+- `proprio_frames` (H1 - 1 + T, N, 45) fp32 and `depth_frames` ((H2 - 1)·3 + T, N, H, W) fp16: one
+  frame per step plus the last frames of the previous rollout; H1 stacks and the H2 stacks of
+  distinct camera frames are built by index at update time (history.py), episode boundaries included;
 - `initial_hidden` (1, N, G): the GRU state entering step 0 only. rsl-rl saves the state at every
   step, but the GRU state is zeroed on done, so every later trajectory start is zero.
 
@@ -30,12 +30,26 @@ from rsl_rl.storage import RolloutStorage
 from tensordict import TensorDict
 
 from .estimator import NEXT_PROPRIO, NEXT_VALID
-from .history import episode_starts, gather_history, history_index
-from .obs_layout import (BASE_LIN_VEL, DEPTH, DEPTH_HISTORY, HEIGHT_SCAN, PHASE, PROPRIO, PROPRIO_HISTORY,
-                         ObsDims)
+from .history import distinct_history_index, episode_starts, gather_history, history_index
+from .obs_layout import (BASE_LIN_VEL, DEPTH, DEPTH_HISTORY, HEIGHT_SCAN, PHASE, PROPRIO, PROPRIO_CLEAN,
+                         PROPRIO_HISTORY, ObsDims)
 
 DEPTH_STORAGE_DTYPE = torch.float16  # depth is normalised to [0, 1]: fp16 keeps ~5e-4 resolution
+# A camera frame lasts at most this many control steps (30 Hz under 50 Hz control: 2); the depth prefix
+# keeps (H2 - 1) × this many frames so that the previous distinct frames of step 0 are still there.
+DEPTH_MAX_REPEAT = 3
 VECTOR_KEYS = (PHASE, HEIGHT_SCAN, BASE_LIN_VEL, NEXT_PROPRIO, NEXT_VALID)
+
+
+def step_record(current: TensorDict, next_obs: TensorDict, done: torch.Tensor, with_depth: bool) -> TensorDict:
+    """What the storage keeps of a step: its frames and vectors, and the estimator's next-step target
+    o_{t+1} (valid only where the episode goes on)."""
+    record = {key: current[key] for key in (PROPRIO, PHASE, HEIGHT_SCAN, BASE_LIN_VEL)}
+    if with_depth:
+        record[DEPTH] = current[DEPTH]
+    record[NEXT_PROPRIO] = next_obs[PROPRIO_CLEAN]
+    record[NEXT_VALID] = (~done).float().unsqueeze(-1).to(current[PROPRIO].device)
+    return TensorDict(record, batch_size=current.batch_size)
 
 
 class PriorRolloutStorage(RolloutStorage):
@@ -47,12 +61,13 @@ class PriorRolloutStorage(RolloutStorage):
         super().__init__("rl", num_envs, num_steps, template, [dims.num_actions], device)
         self.proprio_history_length = proprio_history_length
         self.depth_history_length = depth_history_length
+        self.depth_prefix = (depth_history_length - 1) * DEPTH_MAX_REPEAT
         self.proprio_frames = torch.zeros(proprio_history_length - 1 + num_steps, num_envs, dims.proprio,
                                           device=device)
         self.depth_frames: torch.Tensor | None = None
         if use_depth:
             assert dims.depth is not None
-            self.depth_frames = torch.zeros(depth_history_length - 1 + num_steps, num_envs, *dims.depth,
+            self.depth_frames = torch.zeros(self.depth_prefix + num_steps, num_envs, *dims.depth,
                                             dtype=DEPTH_STORAGE_DTYPE, device=device)
         # Rollout step (<= 0) at which the episode running at step 0 began; 0 = step 0 is a first frame.
         self.episode_start_carry = torch.zeros(num_envs, dtype=torch.long, device=device)
@@ -72,7 +87,7 @@ class PriorRolloutStorage(RolloutStorage):
             raise OverflowError("rollout storage is full; call clear() first")
         self.proprio_frames[self.proprio_history_length - 1 + t].copy_(obs[PROPRIO])
         if self.depth_frames is not None:
-            self.depth_frames[self.depth_history_length - 1 + t].copy_(obs[DEPTH])
+            self.depth_frames[self.depth_prefix + t].copy_(obs[DEPTH])
         transition.observations = obs.select(*VECTOR_KEYS)
         super().add_transition(transition)
 
@@ -86,7 +101,7 @@ class PriorRolloutStorage(RolloutStorage):
         steps = self.num_transitions_per_env
         if self.step == steps:
             starts = self.episode_starts()
-            longest_prefix = max(self.proprio_history_length, self.depth_history_length) - 1
+            longest_prefix = max(self.proprio_history_length - 1, self.depth_prefix)
             last_done = self.dones[-1, :, 0].bool()
             carried = (starts[-1] - steps).clamp_min(-longest_prefix)
             self.episode_start_carry = torch.where(last_done, torch.zeros_like(carried), carried)
@@ -109,6 +124,17 @@ class PriorRolloutStorage(RolloutStorage):
         self.episode_start_carry = self.episode_start_carry[columns]
         self.num_envs = int(columns.numel())
 
+    def compute_gae(self, last_values: torch.Tensor, gamma: float, lam: float) -> None:
+        """rsl-rl's GAE into `returns` and `advantages` (not normalised), time-outs bootstrapped in the rewards."""
+        advantage = 0
+        for step in reversed(range(self.num_transitions_per_env)):
+            next_values = last_values if step == self.num_transitions_per_env - 1 else self.values[step + 1]
+            next_is_not_terminal = 1.0 - self.dones[step].float()
+            delta = self.rewards[step] + next_is_not_terminal * gamma * next_values - self.values[step]
+            advantage = delta + next_is_not_terminal * gamma * lam * advantage
+            self.returns[step] = advantage + self.values[step]
+        self.advantages = self.returns - self.values
+
     # ---- reading -------------------------------------------------------------------------------
     def episode_starts(self) -> torch.Tensor:
         return episode_starts(self.dones[..., 0].bool(), self.episode_start_carry)
@@ -121,7 +147,7 @@ class PriorRolloutStorage(RolloutStorage):
         stacks = {PROPRIO_HISTORY: gather_history(self.proprio_frames,
                                                   history_index(starts, self.proprio_history_length), columns)}
         if self.depth_frames is not None:
-            index = history_index(starts, self.depth_history_length)
+            index = distinct_history_index(self.depth_frames, starts, self.depth_history_length)
             stacks[DEPTH_HISTORY] = gather_history(self.depth_frames, index, columns).float()
         return stacks
 
@@ -130,7 +156,8 @@ class PriorRolloutStorage(RolloutStorage):
         """Mini-batches of whole env columns (all T steps), a fresh column shuffle every epoch."""
         starts = self.episode_starts()
         proprio_index = history_index(starts, self.proprio_history_length)
-        depth_index = history_index(starts, self.depth_history_length) if self.depth_frames is not None else None
+        depth_index = (distinct_history_index(self.depth_frames, starts, self.depth_history_length)
+                       if self.depth_frames is not None else None)
         num_mini_batches = min(num_mini_batches, self.num_envs)
         for _ in range(num_epochs):
             for columns in torch.tensor_split(torch.randperm(self.num_envs, device=self.device), num_mini_batches):

@@ -7,6 +7,9 @@ so the per-step reward rises from about -(std^2 + 0.39) towards -std^2 as the po
 (terminations) or at `episode_length` (time-outs). Membership can be made elastic for tests:
 `schedule` maps an iteration index (count of sync_membership calls) to a new num_envs, and
 `kills` maps one to columns that die (valid_mask False) during that iteration's rollout.
+Depth comes as from a camera slower than control: a new frame when the env's camera clock
+(`camera_ratio` = camera rate / control rate, 0.6 for 30 Hz under 50 Hz) passes a tick, or at a
+reset; in between the frame repeats exactly, as LocomotionEnv's does.
 """
 
 from __future__ import annotations
@@ -19,7 +22,9 @@ from tensordict import TensorDict
 class SyntheticVecEnv(VecEnv):
     def __init__(self, num_envs: int = 16, depth_shape: tuple[int, int] | None = (36, 64), episode_length: int = 50,
                  termination_prob: float = 0.01, seed: int = 0, device: str = "cpu",
-                 schedule: dict[int, int] | None = None, kills: dict[int, list[int]] | None = None) -> None:
+                 schedule: dict[int, int] | None = None, kills: dict[int, list[int]] | None = None,
+                 camera_ratio: float = 0.6) -> None:
+        self.camera_ratio = camera_ratio
         self.num_envs = num_envs
         self.num_actions = 12
         self.max_episode_length = episode_length
@@ -78,6 +83,8 @@ class SyntheticVecEnv(VecEnv):
         self.phase = torch.rand(n, 1, generator=self.generator)
         self.episode_length_buf = torch.zeros(n, dtype=torch.long)
         self.valid_mask = torch.ones(n, dtype=torch.bool)
+        self.camera_clock = torch.rand(n, generator=self.generator)
+        self.depth_level = torch.sigmoid(self.state[:, 36])
 
     def _advance(self, dones: torch.Tensor) -> None:
         drift = 0.9 * self.state + 0.3 * torch.randn(self.state.shape, generator=self.generator)
@@ -85,6 +92,10 @@ class SyntheticVecEnv(VecEnv):
         self.state = torch.where(dones.unsqueeze(-1), fresh, drift)
         self.phase = torch.remainder(self.phase + 0.02, 1.0)
         self.episode_length_buf[dones] = 0
+        ticks = self.camera_clock + self.camera_ratio
+        new_frame = (ticks.floor() > self.camera_clock.floor()) | dones
+        self.camera_clock = torch.remainder(ticks, 1.0)
+        self.depth_level = torch.where(new_frame, torch.sigmoid(self.state[:, 36]), self.depth_level)
 
     def _observations(self) -> TensorDict:
         n = self.num_envs
@@ -101,5 +112,5 @@ class SyntheticVecEnv(VecEnv):
         if self.depth_shape is not None:
             h, w = self.depth_shape
             ramp = torch.linspace(0, 1, h).view(1, h, 1).expand(n, h, w)
-            obs["depth"] = (ramp * torch.sigmoid(self.state[:, 36:37]).view(n, 1, 1)).clamp(0, 1)
+            obs["depth"] = (ramp * self.depth_level.view(n, 1, 1)).clamp(0, 1)
         return TensorDict(obs, batch_size=[n], device=self.device)

@@ -13,6 +13,7 @@ import socket
 import sys
 import threading
 
+from prior_common.config.cli_args import add_preset_args, load_config
 from prior_common.protocol.session import add_zenoh_arguments, open_session
 from services.sim_server.server import DEFAULT_MAX_REQUEST_BYTES, SimServer
 
@@ -28,9 +29,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_zenoh_arguments(p, connect=True)
     p.add_argument("--envs", type=int, default=None, help="number of envs (default: the preset's env.num_envs)")
     p.add_argument("--threads", type=int, default=None, help="Batch threads (default: the preset's env.num_threads)")
-    p.add_argument("--preset", default="cpu-small", help="config preset name or YAML path (default cpu-small)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config field, e.g. --set sensors.depth.enabled=false (repeatable)")
+    add_preset_args(p)
     p.add_argument("--id", default=None, help="server id, the <id> in prior/sim/<id> (default HOST-PID)")
     p.add_argument("--seed", type=int, default=None, help="env seed (default: the preset's seed)")
     p.add_argument("--episode-hz", type=float, default=30.0, help="viewer stream rate cap (0: off)")
@@ -50,10 +49,9 @@ def register(subparsers) -> argparse.ArgumentParser:
 
 
 def make_env(args):
-    from prior_common.config import dotted_overrides, load_preset
     from prior_common.env import LocomotionEnv
 
-    cfg = load_preset(args.preset, dotted_overrides(args.overrides) if args.overrides else None)
+    cfg = load_config(args)
     return LocomotionEnv(cfg, num_envs=args.envs, num_threads=args.threads, seed=args.seed)
 
 
@@ -66,11 +64,11 @@ def run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    server = SimServer(env, session, server_id, preset=args.preset, max_request_bytes=args.max_request_bytes,
+    server = SimServer(env, session, server_id, preset=env.cfg.name, max_request_bytes=args.max_request_bytes,
                        episode_rate_hz=args.episode_hz, watched_envs=args.watch)
     server.declare()
     log.info("sim server %s ready: %d envs, %s threads, preset %s", server_id, env.num_envs,
-             args.threads, args.preset)
+             args.threads, env.cfg.name)
     print(f"READY {server_id}", flush=True)  # a line for scripts and tests that start us
     try:
         server.serve(stop)

@@ -179,3 +179,24 @@ def test_server_reset_by_someone_else_is_dropped_then_rejoins(loopback, servers)
         assert bool(env.valid_mask.all())
     finally:
         env.close()
+
+
+def test_a_server_of_another_preset_is_refused_by_name(loopback, servers, caplog):
+    """A learner started by hand with one preset and a sim server with another: the server is not
+    joined, and the message names both presets; a learner of the server's preset joins it."""
+    import logging
+
+    servers("a")  # cpu-small (tests/sim_server/processes.py)
+    with caplog.at_level(logging.WARNING, logger="prior.learner.remote_env"):
+        env = RemoteVecEnv(loopback.session, min_servers=1, wait_for_servers_s=5, preset="flat-blind")
+    try:
+        assert env.members == [] and env.num_envs == 0
+        refusal = [r.getMessage() for r in caplog.records if "not joined" in r.getMessage()]
+        assert refusal and "'cpu-small'" in refusal[0] and "'flat-blind'" in refusal[0], refusal
+    finally:
+        env.close()
+    env = RemoteVecEnv(loopback.session, min_servers=1, wait_for_servers_s=20, preset="cpu-small")
+    try:
+        assert [m.server_id for m in env.members] == ["a"]
+    finally:
+        env.close()

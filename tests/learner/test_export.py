@@ -136,3 +136,34 @@ def test_onnx_mirror_averaged_as_deploy_md_says_equals_symmetric_policy(tmp_path
         actions = 0.5 * (a[0] + a_m[0][m["action_perm"]] * m["action_sign"])
         assert np.abs(actions - expected).max() < PARITY_ATOL
         assert np.abs(actions - a[0]).max() > 1e-4  # an untrained actor is not symmetric: the average matters
+
+
+def test_deploy_md_depth_recipe_with_a_slower_camera_equals_inference_policy(tmp_path):
+    """DEPLOY.md: the depth stack moves only when the camera delivers a new frame (30 Hz camera, 50 Hz
+    control: frames repeat). Its recipe on the ONNX graph gives InferencePolicy's actions."""
+    runner = small_runner(num_envs=1, depth=True)
+    path = export_onnx(runner.save(tmp_path / "model.pt"), tmp_path / "policy.onnx")
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    meta = session.get_modelmeta().custom_metadata_map
+    H1, G = int(meta["prior.proprio_history_length"]), int(meta["prior.gru_dim"])
+    H2 = 2
+    policy = InferencePolicy(runner.actor.eval(), 1)
+    g = torch.Generator().manual_seed(5)
+    frames = [torch.rand(1, 36, 64, generator=g).half().float() for _ in range(4)]
+    camera = [0, 0, 1, 2, 2, 3, 3]  # which camera frame each control step sees
+    hist = depth = None
+    h = np.zeros((1, 1, G), np.float32)
+    for step, k in enumerate(camera):
+        obs = {"proprio": torch.randn(1, 45, generator=g), "phase": torch.rand(1, 1, generator=g), "depth": frames[k]}
+        expected = policy.act(obs).numpy()[0]
+        o, d = obs["proprio"].numpy()[0], frames[k].numpy()[0]
+        new_frame = step == 0 or k != camera[step - 1]
+        hist = (np.repeat(o[None, None], H1, 1) if hist is None else np.concatenate([hist[:, 1:], o[None, None]], 1))
+        if depth is None:
+            depth = np.repeat(d[None, None], H2, 1)
+        elif new_frame:
+            depth = np.concatenate([depth[:, 1:], d[None, None]], 1)
+        a, h, *_ = session.run(None, {"proprio_history": hist, "depth_history": depth,
+                                      "phase": obs["phase"].numpy(), "h_in": h})
+        assert np.abs(a[0] - expected).max() < PARITY_ATOL, step
+    assert not np.array_equal(depth[0, 0], depth[0, 1])  # the stack ends on two distinct frames

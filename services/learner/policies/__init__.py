@@ -7,7 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 POLICY_DIR = Path(__file__).parent
-DEFAULT_POLICY = "flat-blind"  # what `prior up`, `prior viewer` and `prior eval` use when none is named
+DEFAULT_POLICY = "flat-blind"  # = prior_common.config.cli_args.DEFAULT_PRESET; what `prior up`, `prior viewer` and `prior eval` use when none is named
 
 
 def shipped_policies() -> list[str]:

@@ -1,0 +1,108 @@
+"""The privileged teacher and the student distilled from it: the teacher reads the true velocity and
+height scan; DAgger on a fixed batch lowers the student's action error to the teacher; the student
+acts from proprio, phase and depth only; the runner trains it like PPO (checkpoints, resume)."""
+
+import pytest
+import torch
+
+from prior_common.config import load_preset
+from services.learner.actor_critic import PriorActor, TeacherActor
+from services.learner.distillation import PriorDistillation
+from services.learner.obs_layout import BASE_LIN_VEL, DEPTH, HEIGHT_SCAN, PHASE, PROPRIO
+from services.learner.policy import InferencePolicy
+from tests.learner.helpers import collect, small_runner
+
+
+def _teacher_checkpoint(tmp_path, **overrides):
+    runner = small_runner(num_envs=6, depth=False, actor="privileged", proprio_history_length=1, **overrides)
+    runner.learn(2)  # a little PPO: the teacher is not the initial network
+    return runner.save(tmp_path / "teacher.pt"), runner
+
+
+def _student(tmp_path, num_envs=6, **distillation):
+    path, _ = _teacher_checkpoint(tmp_path)
+    return small_runner(num_envs=num_envs, depth=True, algorithm="distillation",
+                        distillation={"teacher": str(path), "learning_rate": 3e-3, **distillation})
+
+
+def test_the_teacher_reads_the_true_state_and_no_depth():
+    runner = small_runner(num_envs=4, depth=False, actor="privileged", proprio_history_length=1)
+    teacher = runner.actor
+    assert isinstance(teacher, TeacherActor) and teacher.input_dim == 45 + 3 + 187 + 1
+    obs = runner._obs
+    inputs = runner.policy.inputs(obs)
+    base = teacher(inputs).clone()
+    changed = inputs.clone()
+    changed[HEIGHT_SCAN] = changed[HEIGHT_SCAN] + 0.3
+    assert not torch.allclose(teacher(changed), base)  # the height scan is an input
+    changed = inputs.clone()
+    changed[BASE_LIN_VEL] = changed[BASE_LIN_VEL] + 0.3
+    assert not torch.allclose(teacher(changed), base)  # so is the true velocity
+    with pytest.raises(ValueError, match="use_depth"):
+        small_runner(num_envs=2, depth=True, actor="privileged", proprio_history_length=1)
+
+
+def test_distillation_on_a_fixed_batch_lowers_the_action_error(tmp_path):
+    runner = _student(tmp_path)
+    alg = runner.alg
+    assert isinstance(alg, PriorDistillation) and isinstance(runner.actor, PriorActor)
+    collect(runner)
+    alg.compute_returns(runner._obs)
+    storage = alg.storage
+    frozen = {k: getattr(storage, k).clone() for k in ("rewards", "actions", "dones", "values", "returns",
+                                                      "proprio_frames", "depth_frames")}
+    observations = storage.observations.clone()
+    errors = []
+    for _ in range(15):
+        for k, v in frozen.items():  # the same batch every time (update() clears the storage)
+            setattr(storage, k, v.clone())
+        storage.observations = observations.clone()
+        storage.step = storage.num_transitions_per_env
+        errors.append(alg.update()["action_error"])
+    assert errors[-1] < 0.5 * errors[0], errors
+
+
+def test_the_student_acts_from_proprio_phase_and_depth_only(tmp_path):
+    runner = _student(tmp_path, num_envs=4)
+    policy = InferencePolicy(runner.actor.eval(), 4)
+    obs = runner._obs
+    plain = {k: obs[k] for k in (PROPRIO, PHASE, DEPTH)}
+    actions = policy.act(plain)  # no privileged key needed
+    assert set(policy.last_inputs.keys()) == {"proprio_history", "depth_history", PHASE}
+    again = InferencePolicy(runner.actor, 4)
+    poisoned = dict(plain, **{HEIGHT_SCAN: torch.full_like(obs[HEIGHT_SCAN], 9.0),
+                              BASE_LIN_VEL: torch.full_like(obs[BASE_LIN_VEL], 9.0)})
+    torch.testing.assert_close(again.act(poisoned), actions)  # privileged keys, if sent, are not read
+
+
+def test_the_runner_distills_checkpoints_and_resumes(tmp_path):
+    runner = _student(tmp_path, teacher_action_iterations=1)
+    runner.out_dir = tmp_path / "run"
+    runner.learn(2)
+    path = runner.save()
+    resumed = _student(tmp_path / "again", teacher_action_iterations=1)
+    assert resumed.load(path) == 2
+    for key, value in runner.actor.state_dict().items():
+        torch.testing.assert_close(resumed.actor.state_dict()[key], value)
+    # the teacher's exploration noise, not the init std, for a PPO fine-tune from the student
+    torch.testing.assert_close(runner.actor.distribution.std_param, runner.alg.teacher.distribution.std_param)
+
+
+def test_a_teacher_that_is_not_privileged_is_refused(tmp_path):
+    plain = small_runner(num_envs=4, depth=False).save(tmp_path / "plain.pt")
+    with pytest.raises(ValueError, match="not a privileged teacher"):
+        small_runner(num_envs=4, depth=True, algorithm="distillation", distillation={"teacher": str(plain)})
+
+
+def test_the_presets_differ_from_their_base_in_what_their_names_say():
+    from prior_common.config.presets import deep_merge  # noqa: F401  (the presets are compositions)
+
+    blind, teacher, student = load_preset("flat-blind"), load_preset("terrain-teacher"), load_preset("perceptive")
+    assert teacher.learner.actor == "privileged" and not teacher.sensors.depth.enabled
+    assert teacher.env.curriculum and set(teacher.terrain.used_kinds) == {"pyramid_stairs", "inverted_stairs",
+                                                                           "boxes", "plane"}
+    assert teacher.rewards == blind.rewards and teacher.gait == blind.gait  # flat-blind's walking recipe
+    assert student.learner.algorithm == "distillation" and student.learner.distillation.teacher == "terrain-teacher"
+    assert student.sensors.depth.enabled and student.learner.use_depth and student.learner.actor == "estimator"
+    assert student.terrain == teacher.terrain and student.rewards == teacher.rewards
+    assert student.randomization == teacher.randomization and student.commands == teacher.commands
