@@ -21,16 +21,27 @@ def blind_config(**extra):
     return load_preset("flat-blind", over)
 
 
-def train_tiny(out: Path, iterations: int = 2, num_envs: int = 8) -> Path:
-    """`iterations` PPO iterations of flat-blind with `num_envs` envs through LearnerRunner + LocalVecEnv."""
+# flat-blind on the paper's terrain curriculum, one column per type, envs starting at levels 0-2 (so the
+# logged levels are not all 0); no depth, so a step stays cheap
+CURRICULUM = {"env": {"curriculum": True},
+              "terrain": {"rows": 3, "cols": 4, "max_init_level": 2, "max_boxes": 48,
+                          "proportions": {"pyramid_stairs": 0.2, "inverted_stairs": 0.2, "boxes": 0.2, "plane": 0.1}}}
+
+
+def train_tiny(out: Path, iterations: int = 2, num_envs: int = 8, overrides: dict | None = None,
+               on_iteration=None) -> Path:
+    """`iterations` PPO iterations of flat-blind (with `overrides`) with `num_envs` envs through LearnerRunner +
+    LocalVecEnv; on_iteration(stats) as LearnerRunner's."""
+    from prior_common.config.presets import deep_merge
     from prior_common.env import LocomotionEnv
     from services.learner.runner import LearnerRunner
     from services.learner.vec_env import LocalVecEnv
 
-    cfg = load_preset("flat-blind", {"env": {"num_envs": num_envs, "num_threads": 1}, "terrain": {"rows": 3},
-                                     "learner": TINY_LEARNER})
+    cfg = load_preset("flat-blind", deep_merge({"env": {"num_envs": num_envs, "num_threads": 1}, "terrain": {"rows": 3},
+                                                "learner": TINY_LEARNER}, overrides or {}))
     env = LocalVecEnv(LocomotionEnv(cfg))
-    runner = LearnerRunner(env, cfg.learner, out_dir=out, config_json=cfg.model_dump_json(), print_progress=False)
+    runner = LearnerRunner(env, cfg.learner, out_dir=out, config_json=cfg.model_dump_json(), print_progress=False,
+                           on_iteration=on_iteration)
     runner.learn(iterations)
     runner.close()
     return out

@@ -19,9 +19,10 @@ from services.learner.evaluation.benchmark import (
     standing_policy,
     success_rule,
 )
+from services.learner.evaluation.curves import training_mean_level
 from tests.evaluation.helpers import SMALL_ARGS, Teleport, blind_config, train_tiny
 
-REQUIRED = {"mean_level", "mean_reward", "fall_rate", "mean_vel_error"}
+REQUIRED = {"training_mean_level", "curriculum_probe_level", "mean_reward", "fall_rate", "mean_vel_error"}
 
 
 def test_standing_pose_on_the_plane_through_the_cli(capsys):
@@ -44,7 +45,9 @@ def test_standing_pose_on_the_plane_through_the_cli(capsys):
     assert plane["foot_clearance"] is None and plane["cost_of_transport"] is None
     assert plane["joint_rmse"] < 0.1 and plane["foot_slip"] < 0.01
     assert np.isfinite(result["mean_reward"])
-    assert 0.0 <= result["mean_level"] <= 2.0  # 3-level grid
+    assert 0.0 <= result["curriculum_probe_level"] <= 2.0  # 3-level grid
+    assert result["curriculum_probe"]["envs"] == 4 and "mean_level" not in result
+    assert result["training_mean_level"] is None  # a scripted controller has no training run
 
 
 def test_impossible_tile_gives_zero_success():
@@ -156,3 +159,30 @@ def test_yaw_rate_bias_is_signed_and_bounded_by_the_error():
         s = evaluate(env, stand).summary()
         assert s["mean_yaw_rate_bias"] == pytest.approx(-wz, abs=0.03)
         assert s["mean_yaw_rate_error"] >= abs(s["mean_yaw_rate_bias"]) - 1e-9
+
+
+def test_mean_level_comes_from_the_run_logs(curriculum_run, tmp_path, capsys):
+    """`prior eval --run DIR`, --checkpoint DIR and a checkpoint file in DIR/checkpoints/ report Table IV's Mean Level
+    from the run's logs (overall and per type); the probe is only under its own name; a shipped-style lone file
+    has none."""
+    import shutil
+
+    run, _ = curriculum_run
+    logged = training_mean_level(run)
+    args = ["--terrain", "plane", "--episodes", "1", "--seconds", "0.3", "--no-top", "--json"]
+    assert main(["eval", "--run", str(run), *args, "--curriculum-episodes", "0.02", "--curriculum-envs", "4"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["training_mean_level"] == pytest.approx(logged["mean_level"]) and logged["mean_level"] > 0
+    assert result["training_level"]["iteration"] == 3 and result["training_level"]["window"] == 20
+    assert result["plane"]["training_mean_level"] == pytest.approx(logged["per_type"]["plane"])
+    assert result["training_level"]["per_type"] == pytest.approx(logged["per_type"])
+    assert "curriculum_probe_level" in result["plane"] and "mean_level" not in result
+    assert main(["eval", "--checkpoint", str(run / "checkpoints" / "model_000003.pt"), *args[:-1],
+                 "--curriculum-episodes", "0"]) == 0
+    out = capsys.readouterr().out
+    assert f"Mean Level: {logged['mean_level']:.3f}, training logs of {run}" in out and "curriculum probe" not in out
+    lone = tmp_path / "policy.pt"
+    shutil.copy(run / "checkpoints" / "latest.pt", lone)
+    assert main(["eval", "--checkpoint", str(lone), *args, "--curriculum-episodes", "0"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["training_mean_level"] is None and result["curriculum_probe_level"] is None

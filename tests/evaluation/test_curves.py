@@ -1,12 +1,12 @@
 """`prior curves`: Fig. 5 from TensorBoard event files — of a tiny real training run (LearnerRunner), and
-of events with the tag spellings without the leading slash."""
+of events with the tag spellings without the leading slash; Table IV's Mean Level from a run's logs."""
 
 from __future__ import annotations
 
 import pytest
 
 from prior_cli.main import main
-from services.learner.evaluation.curves import plot_curves, run_curves
+from services.learner.evaluation.curves import plot_curves, run_curves, training_mean_level
 from tests.evaluation.helpers import train_tiny
 
 
@@ -45,3 +45,21 @@ def test_curves_read_both_tag_spellings(tmp_path):
 def test_missing_events_are_a_clear_error(tmp_path):
     with pytest.raises(FileNotFoundError, match="no TensorBoard event files"):
         run_curves(tmp_path)
+
+
+def test_training_mean_level_is_the_logged_level(curriculum_run):
+    """Table IV's Mean Level from a real run's logs: the mean of what the runner logged for the last K iterations
+    (all 3 here, K = 20), overall and per type; `last` and `until` move the window."""
+    run, logs = curriculum_run
+    mean = lambda key, its: sum(logs[i - 1][key] for i in its) / len(its)  # noqa: E731
+    level = training_mean_level(run)
+    assert (level["window"], level["iterations"], level["first_iteration"], level["iteration"]) == (20, 3, 1, 3)
+    assert level["mean_level"] == pytest.approx(mean("terrain/level", [1, 2, 3]), rel=1e-6)
+    assert level["mean_level"] > 0  # the envs started at levels 0-2
+    assert set(level["per_type"]) == {"pyramid_stairs", "inverted_stairs", "boxes", "plane"}
+    for kind, value in level["per_type"].items():
+        assert value == pytest.approx(mean(f"terrain/level/{kind}", [1, 2, 3]), rel=1e-6)
+    last = training_mean_level(run, last=2)
+    assert last["first_iteration"] == 2 and last["mean_level"] == pytest.approx(mean("terrain/level", [2, 3]), rel=1e-6)
+    early = training_mean_level(run, until=1)
+    assert early["iteration"] == 1 and early["mean_level"] == pytest.approx(logs[0]["terrain/level"], rel=1e-6)

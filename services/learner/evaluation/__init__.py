@@ -3,7 +3,7 @@ ablation table (`prior ablate`) and the depth-resolution study (`prior study dep
 
 - benchmark.py   per-terrain traversal success, falls, tracking and gait quality of a policy
 - curves.py      mean reward and terrain level against iteration, from TensorBoard event files
-- ablation.py    the six variants of Table IV: configs, in-process training, evaluation, table
+- ablation.py    the variants of Table IV (staged as the paper, or from full): configs, training, evaluation, table
 - depth_study.py throughput, bytes, analytic r_v and height-map reconstruction error per depth size
 - cli.py         the `eval`, `curves`, `ablate` and `study` commands
 

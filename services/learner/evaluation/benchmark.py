@@ -55,12 +55,18 @@ distance of the success measure reached, m), and gait quality:
 - action_smoothness: mean Σ_j (a_t − a_{t−1})² per step (the action-rate term, first step excluded).
 Metrics other than success/fall/reward are taken over the steps where the env is alive after the step.
 
-Mean terrain level (a separate run under the curriculum)
---------------------------------------------------------
-`curriculum_level`: the policy's own config unchanged (curriculum on, training commands, training
-terrain proportions), `curriculum_envs` envs starting at uniformly random levels (the spread of a
-long-trained curriculum), run for `curriculum_episodes` episode lengths; the mean level (and per type)
-at the end, as in the training logs' terrain/level (Table IV "Mean Level").
+Mean level (Table IV) and the curriculum probe
+----------------------------------------------
+`training_mean_level`: the paper's Mean Level, the curriculum level reached in training, read from the
+run's TensorBoard logs (curves.training_mean_level: the mean of terrain/level over the last 20 logged
+iterations up to the checkpoint's iteration, and per type). Only a checkpoint with its run folder has
+one (`--checkpoint RUN_DIR`, a file in RUN_DIR/checkpoints/, or `--run RUN_DIR`); null otherwise.
+
+`curriculum_probe_level`: the eval's own probe, not Table IV's number. The policy's own config unchanged
+(curriculum on, training commands, training terrain proportions), `curriculum_envs` envs starting at
+uniformly random levels, run for `curriculum_episodes` episode lengths; the mean level (and per type)
+at the end. A few episodes mostly move envs by a level or two, so it reports the starting spread
+(mean ≈ (rows − 1)/2) shifted by how the policy fares there.
 """
 
 from __future__ import annotations
@@ -70,6 +76,7 @@ import time
 from collections.abc import Callable, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -102,7 +109,7 @@ class EvalSettings:
     seed: int = 0
     noise: bool = True  # domain randomisation + sensor noise as in training
     plane_distance: float | None = None  # m; None: the stairs' extent
-    curriculum_episodes: float = 3.0  # episode lengths of the curriculum run; 0: skip it
+    curriculum_episodes: float = 3.0  # episode lengths of the curriculum probe; 0: skip it
     curriculum_envs: int = 32
     num_threads: int | None = None  # MuJoCo threads; None: the config's
     torch_threads: int | None = 1  # for the policy's forward pass (a small MLP/CNN; None: torch's default)
@@ -376,10 +383,11 @@ def evaluate(env, policy_fn: PolicyFn, steps: int | None = None, plane_distance:
     return rec
 
 
-# ---- the curriculum run ---------------------------------------------------------------------------
+# ---- the curriculum probe -------------------------------------------------------------------------
 
-def curriculum_level(cfg: PriorConfig, policy_factory: PolicyFactory, settings: EvalSettings) -> dict[str, Any]:
-    """Mean terrain level under the policy's own curriculum (see the module docstring)."""
+def curriculum_probe(cfg: PriorConfig, policy_factory: PolicyFactory, settings: EvalSettings) -> dict[str, Any]:
+    """Mean terrain level after a short run under the policy's own curriculum from uniform start levels
+    (see the module docstring: not the training's mean level)."""
     from prior_common.env import LocomotionEnv
 
     over: dict = {"env": {"curriculum": True}}
@@ -428,7 +436,7 @@ def torch_threads(n: int | None):
 
 def evaluate_policy(cfg: PriorConfig, policy_factory: PolicyFactory, settings: EvalSettings | None = None,
                     log: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Fixed-tile episodes per terrain type at the fixed level and the top level, then the curriculum run.
+    """Fixed-tile episodes per terrain type at the fixed level and the top level, then the curriculum probe.
 
     policy_factory(num_envs) -> policy_fn (an InferencePolicy, or a scripted controller)."""
     s = settings or EvalSettings()
@@ -462,19 +470,21 @@ def evaluate_policy(cfg: PriorConfig, policy_factory: PolicyFactory, settings: E
     overall = rec.summary()
     cur = None
     if s.curriculum_episodes > 0:
-        cur = curriculum_level(cfg, policy_factory, s)
+        cur = curriculum_probe(cfg, policy_factory, s)
         for k, v in cur["per_type"].items():
             if k in result:
-                result[k]["mean_level"] = v
+                result[k]["curriculum_probe_level"] = v
         if log:
-            log(f"[eval] curriculum run: mean level {cur['mean_level']:.3f} after {cur['steps']} steps")
-    result["mean_level"] = None if cur is None else cur["mean_level"]
+            log(f"[eval] curriculum probe: mean level {cur['mean_level']:.3f} after {cur['steps']} steps")
+    result["training_mean_level"] = None  # from a run's logs: evaluate_checkpoint
+    result["training_level"] = None
+    result["curriculum_probe_level"] = None if cur is None else cur["mean_level"]
     result["mean_reward"] = overall["mean_reward"]
     result["fall_rate"] = overall["fall_rate"]
     result["mean_vel_error"] = overall["mean_vel_error"]
     result["success_rate"] = overall["success_rate"]
     result["overall"] = overall
-    result["curriculum"] = cur
+    result["curriculum_probe"] = cur
     settings_json = asdict(s)
     settings_json.update(levels=levels, rows=rows, seconds_per_episode=s.seconds,
                          wall_s=time.perf_counter() - start)
@@ -482,11 +492,36 @@ def evaluate_policy(cfg: PriorConfig, policy_factory: PolicyFactory, settings: E
     return jsonable(result)
 
 
+def run_folder(checkpoint: str | None, path: Path) -> Path | None:
+    """The run folder a checkpoint belongs to: the folder given, or the one above a file in checkpoints/;
+    None for a shipped policy."""
+    if checkpoint and Path(checkpoint).is_dir():
+        return Path(checkpoint)
+    return path.parent.parent if path.parent.name == "checkpoints" else None
+
+
+def add_training_level(result: dict[str, Any], run: str | Path, until: int | None = None) -> dict[str, Any]:
+    """`training_mean_level` (and per type, and `training_level` with the iterations read) from the run's logs."""
+    from .curves import training_mean_level
+
+    try:
+        level = training_mean_level(run, until=until)
+    except FileNotFoundError:  # a run folder without TensorBoard logs
+        level = None
+    result["training_mean_level"] = None if level is None else level["mean_level"]
+    result["training_level"] = None if level is None else {**level, "run": str(run)}
+    for k, v in (level or {}).get("per_type", {}).items():
+        if isinstance(result.get(k), dict):
+            result[k]["training_mean_level"] = v
+    return result
+
+
 def evaluate_checkpoint(checkpoint: str | None, settings: EvalSettings | None = None, *,
-                        cfg: PriorConfig | None = None, overrides: dict | None = None,
+                        cfg: PriorConfig | None = None, overrides: dict | None = None, run: str | Path | None = None,
                         log: Callable[[str], None] | None = None) -> dict[str, Any]:
     """The benchmark of a checkpoint (shipped policy name, file or run folder; None: the shipped default).
-    The env comes from the checkpoint's own config (with `overrides` merged over it) unless `cfg` is given."""
+    The env comes from the checkpoint's own config (with `overrides` merged over it) unless `cfg` is given.
+    The training mean level comes from `run`'s logs, by default the checkpoint's own run folder."""
     from services.learner.policy import make_inference_policy
     from services.learner.shipped import DEFAULT_POLICY, load_policy, resolve_checkpoint, shipped_policies
 
@@ -512,7 +547,8 @@ def evaluate_checkpoint(checkpoint: str | None, settings: EvalSettings | None = 
                                  settings, log=log)
     result["checkpoint"] = {"path": str(path), "iteration": loaded.iteration, "preset": loaded.preset,
                             "symmetric_inference": symmetric}
-    return result
+    run = run or run_folder(checkpoint, path)
+    return add_training_level(result, run, until=loaded.iteration) if run is not None else result
 
 
 # ---- output ---------------------------------------------------------------------------------------
@@ -550,16 +586,18 @@ def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
 
 PAPER_HEADER = ["Mean Level", "Pyramid Stairs", "Inverted Stairs", "Boxes", "Plane", "Mean Reward"]
 EXTRA_HEADER = ["Gaps", "Fall rate", "Vel err (m/s)", "Joint RMSE (rad)", "Slip (m/s)", "Clearance (m)", "CoT",
-                "Action rate"]
+                "Action rate", "Curriculum probe level"]
 
 
 def paper_row(result: dict) -> list:
-    """Table IV's columns (success rates at the fixed level) and the extra ones, for one result."""
+    """Table IV's columns (Mean Level from the training logs, success rates at the fixed level) and the extra
+    ones, for one result."""
     o = result.get("overall", {})
     succ = lambda k: result[k]["success_rate"] if k in result else None  # noqa: E731
-    return [result.get("mean_level"), *(succ(k) for k in PAPER_TERRAINS), result.get("mean_reward"), succ("gaps"),
-            result.get("fall_rate"), result.get("mean_vel_error"), o.get("joint_rmse"), o.get("foot_slip"),
-            o.get("foot_clearance"), o.get("cost_of_transport"), o.get("action_smoothness")]
+    return [result.get("training_mean_level"), *(succ(k) for k in PAPER_TERRAINS), result.get("mean_reward"),
+            succ("gaps"), result.get("fall_rate"), result.get("mean_vel_error"), o.get("joint_rmse"), o.get("foot_slip"),
+            o.get("foot_clearance"), o.get("cost_of_transport"), o.get("action_smoothness"),
+            result.get("curriculum_probe_level")]
 
 
 def format_report(result: dict) -> str:
@@ -574,7 +612,7 @@ def format_report(result: dict) -> str:
     lines.append(markdown_table(PAPER_HEADER + EXTRA_HEADER, [paper_row(result)]))
     lines.append("")
     header = ["Terrain", "Level", "Success", "Falls", "Reward/step", "Vel err", "Vel err 1 s", "Progress (m)", "Joint RMSE",
-              "Slip", "Clearance", "CoT", "Action rate", "Mean level"]
+              "Slip", "Clearance", "CoT", "Action rate", "Training level", "Probe level"]
     rows = []
     for k in EVAL_TERRAINS:
         if k not in result:
@@ -584,11 +622,18 @@ def format_report(result: dict) -> str:
         for lv, g in groups:
             rows.append([k, str(lv), g["success_rate"], g["fall_rate"], g["mean_reward"], g["mean_vel_error"],
                          g.get("mean_vel_error_1s"), g["mean_progress"], g["joint_rmse"], g["foot_slip"], g["foot_clearance"],
-                         g["cost_of_transport"], g["action_smoothness"], e.get("mean_level")])
+                         g["cost_of_transport"], g["action_smoothness"], e.get("training_mean_level"),
+                         e.get("curriculum_probe_level")])
     lines.append(markdown_table(header, rows))
-    cur = result.get("curriculum")
+    lines.append("")
+    tl = result.get("training_level")
+    if tl:
+        lines.append(f"Mean Level: {tl['mean_level']:.3f}, training logs of {tl['run']}, mean of iterations "
+                     f"{tl['first_iteration']}–{tl['iteration']} ({tl['iterations']} logged, window {tl['window']})")
+    else:
+        lines.append("Mean Level: – (no run logs: pass --checkpoint RUN_DIR or --run RUN_DIR)")
+    cur = result.get("curriculum_probe")
     if cur:
-        lines.append("")
-        lines.append(f"curriculum run: mean level {cur['mean_level']:.3f} ({cur['envs']} envs from uniform levels, "
-                     f"{cur['steps']} steps, {cur['episodes_ended']} episodes ended)")
+        lines.append(f"curriculum probe (not the Mean Level): mean level {cur['mean_level']:.3f} after {cur['steps']} "
+                     f"steps from uniform start levels ({cur['envs']} envs, {cur['episodes_ended']} episodes ended)")
     return "\n".join(lines)

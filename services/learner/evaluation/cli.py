@@ -12,7 +12,11 @@ TERRAINS = ("pyramid_stairs", "inverted_stairs", "boxes", "plane", "gaps")
 def register(sub) -> None:
     p = sub.add_parser("eval", help="evaluate a policy per terrain type: success, falls, tracking, gait quality")
     p.add_argument("--checkpoint", default=None,
-                   help="shipped policy name, checkpoint file or run folder (default: the shipped default policy)")
+                   help="shipped policy name, checkpoint file or run folder (default: --run, else the shipped "
+                        "default policy)")
+    p.add_argument("--run", default=None, metavar="DIR",
+                   help="run folder whose TensorBoard logs give the Mean Level (training_mean_level; default: the "
+                        "checkpoint's own run folder); also the checkpoint when --checkpoint is not given")
     p.add_argument("--controller", choices=("policy", "standing"), default="policy",
                    help="policy: the checkpoint through InferencePolicy; standing: the scripted PD standing pose")
     _add_config_args(p, preset_help="build the env from this preset instead of the checkpoint's own config "
@@ -29,18 +33,26 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, help="PNG file")
     p.set_defaults(func=cmd_curves)
 
-    p = sub.add_parser("ablate", help="train the paper's six variants on one budget, evaluate, write Table IV + curves")
+    p = sub.add_parser("ablate", help="train the paper's ablation variants on one budget, evaluate, write Table IV + "
+                                      "curves")
     p.add_argument("--budget-iterations", type=int, required=True, help="PPO iterations per variant")
     p.add_argument("--out", required=True, help="folder: one run folder per variant, table.md, table.json, curves.png")
     p.add_argument("--envs", type=int, default=None, help="envs per variant (default: the preset's)")
     p.add_argument("--variants", default=None,
-                   help="comma list (default: paper,no-ref-gait,no-height-est,no-depth,h1-6,no-landing-reward)")
+                   help="comma list (default: paper,no-ref-gait,no-height-est,no-depth,h2-1,h1-6,no-landing-reward)")
+    layout = p.add_mutually_exclusive_group()
+    layout.add_argument("--staged", dest="staged", action="store_true", default=True,
+                        help="the paper's staged layout (default): every variant but no-ref-gait is built on "
+                             "no-ref-gait and compared with it; no-ref-gait is compared with full PRIOR")
+    layout.add_argument("--from-full", dest="staged", action="store_false",
+                        help="every variant is full PRIOR with its own change, compared with full PRIOR")
     p.add_argument("--threads", type=int, default=None, help="MuJoCo threads (default: the preset's)")
     p.add_argument("--quiet", action="store_true", help="no per-iteration progress lines")
     _add_config_args(p, preset_help="base preset the ablations are applied on (default: paper)", default="paper")
     p.add_argument("--seed", type=int, default=None,
                    help="seed of every variant (env, terrain draw, torch) and of the evaluation (default: the preset's)")
-    _add_eval_args(p, prefix="eval-", skip=("seed",))
+    # the table's Mean Level comes from the training logs; the eval's curriculum probe is opt-in here
+    _add_eval_args(p, prefix="eval-", skip=("seed",), probe_episodes=0.0)
     p.set_defaults(func=cmd_ablate)
 
     p = sub.add_parser("study", help="studies: depth-res (the depth-resolution trade-off of §III-C)")
@@ -66,7 +78,7 @@ def _add_config_args(p, preset_help: str, default: str | None = None) -> None:
                    help="override a config field, e.g. --set terrain.rows=5 (repeatable)")
 
 
-def _add_eval_args(p, prefix: str = "", skip: tuple[str, ...] = ()) -> None:
+def _add_eval_args(p, prefix: str = "", skip: tuple[str, ...] = (), probe_episodes: float = 3.0) -> None:
     def a(name, **kw):
         if name not in skip:
             p.add_argument(f"--{prefix}{name}", **kw)
@@ -83,9 +95,10 @@ def _add_eval_args(p, prefix: str = "", skip: tuple[str, ...] = ()) -> None:
     a("seed", type=int, default=None, help="env seed (default 0; for ablate: the variants' shared seed)")
     a("no-noise", action="store_true", help="domain randomisation and sensor noise off (default: on, as in training)")
     a("plane-distance", type=float, default=None, help="walking distance of a plane success (default: stairs extent)")
-    a("curriculum-episodes", type=float, default=3.0,
-      help="episode lengths of the curriculum run for the mean level (0: skip)")
-    a("curriculum-envs", type=int, default=32, help="envs of the curriculum run")
+    a("curriculum-episodes", type=float, default=probe_episodes,
+      help=f"episode lengths of the curriculum probe (curriculum_probe_level: envs from uniform start levels; "
+           f"not the training's Mean Level), 0: skip (default {probe_episodes:g})")
+    a("curriculum-envs", type=int, default=32, help="envs of the curriculum probe")
 
 
 def _settings(args, prefix: str = ""):
@@ -125,15 +138,15 @@ def cmd_eval(args) -> int:
     settings = _settings(args)
     overrides = _overrides(args)
     if args.controller == "standing":
-        if args.checkpoint:
-            raise ValueError("--controller standing takes no --checkpoint")
+        if args.checkpoint or args.run:
+            raise ValueError("--controller standing takes no --checkpoint or --run")
         cfg = load_preset(args.preset or "flat-blind", overrides)
         result = evaluate_policy(cfg, lambda n: standing_policy, settings, log=_log)
         result["controller"] = "standing (PD standing pose, zero actions)"
     else:
         cfg = load_preset(args.preset, overrides) if args.preset else None
-        result = evaluate_checkpoint(args.checkpoint, settings, cfg=cfg, overrides=None if cfg else overrides,
-                                     log=_log)
+        result = evaluate_checkpoint(args.checkpoint or args.run, settings, cfg=cfg,
+                                     overrides=None if cfg else overrides, run=args.run, log=_log)
         result["controller"] = ("policy (SymmetricPolicy: mirror-averaged, deterministic)"
                                 if result["checkpoint"]["symmetric_inference"] else "policy (InferencePolicy, deterministic)")
     if args.out:
@@ -158,7 +171,7 @@ def cmd_ablate(args) -> int:
 
     variants = VARIANTS if not args.variants else tuple(v.strip() for v in args.variants.split(",") if v.strip())
     settings = _settings(args, prefix="eval_")
-    table = run_ablation(args.out, args.budget_iterations, base=args.preset, variants=variants,
+    table = run_ablation(args.out, args.budget_iterations, base=args.preset, variants=variants, staged=args.staged,
                          overrides=_overrides(args), num_envs=args.envs, seed=args.seed, eval_settings=settings,
                          num_threads=args.threads, log=_log, print_progress=not args.quiet)
     print((Path(args.out) / "table.md").read_text())

@@ -8,6 +8,10 @@ absent until an episode has finished), `train/mean_step_reward` (mean reward per
 rollout, the fallback), and the env log's `terrain/level` and `tracking/lin_vel_error`. Runs
 written before the runner stripped the leading slash that LocalVecEnv/RemoteVecEnv's log_scalars
 add carry `/terrain/level`; both spellings are read.
+
+`training_mean_level(run)` is Table IV's Mean Level: the curriculum level the run reached in
+training, the mean of `terrain/level` (and of each `terrain/level/<type>`) over its last logged
+iterations.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ REWARD_TAGS = ("train/mean_reward", "/train/mean_reward")
 STEP_REWARD_TAGS = ("train/mean_step_reward", "/train/mean_step_reward")
 LEVEL_TAGS = ("terrain/level", "/terrain/level")
 TRACKING_TAGS = ("tracking/lin_vel_error", "/tracking/lin_vel_error")
+LEVEL_WINDOW = 20  # iterations averaged for the training-end mean level
 
 
 def event_dir(run: str | Path) -> Path:
@@ -61,6 +66,28 @@ def run_curves(run: str | Path) -> dict:
     level_tag, level = _first(scalars, LEVEL_TAGS)
     _, tracking = _first(scalars, TRACKING_TAGS)
     return {"reward": reward, "reward_tag": reward_tag, "level": level, "level_tag": level_tag, "tracking": tracking}
+
+
+def training_mean_level(run: str | Path, last: int = LEVEL_WINDOW, until: int | None = None) -> dict | None:
+    """The training-end mean terrain level of a run: the mean over the last `last` logged iterations (up to
+    iteration `until`) of `terrain/level` and of each `terrain/level/<type>`. None when no level was logged.
+
+    {"mean_level", "per_type": {type: level}, "iteration" (the last one read), "first_iteration",
+    "iterations" (how many were averaged), "window" (= last)}"""
+    scalars = {tag.lstrip("/"): series for tag, series in read_scalars(run).items()}
+
+    def window(tag):
+        steps, values = scalars[tag]
+        return [(s, v) for s, v in zip(steps, values) if until is None or s <= until][-last:]
+
+    overall = window("terrain/level") if "terrain/level" in scalars else []
+    if not overall:
+        return None
+    mean = lambda points: sum(v for _, v in points) / len(points)  # noqa: E731
+    per_type = {tag.removeprefix("terrain/level/"): window(tag) for tag in sorted(scalars)
+                if tag.startswith("terrain/level/")}
+    return {"mean_level": mean(overall), "per_type": {k: mean(p) for k, p in per_type.items() if p},
+            "iteration": overall[-1][0], "first_iteration": overall[0][0], "iterations": len(overall), "window": last}
 
 
 def plot_curves(runs: Sequence[str | Path], out: str | Path, labels: Sequence[str] | None = None,
