@@ -1,6 +1,6 @@
 """`prior sim-server`: host a batch of Z1 envs and serve them over Zenoh.
 
-    prior sim-server --connect tcp/127.0.0.1:7447 --envs 64 --threads 2 [--preset cpu-small] [--id ID]
+    prior sim-server --connect tcp/127.0.0.1:7447 --envs 64 --threads 2 [--preset P] [--id ID]
 """
 
 from __future__ import annotations
