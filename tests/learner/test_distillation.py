@@ -95,14 +95,20 @@ def test_a_teacher_that_is_not_privileged_is_refused(tmp_path):
 
 
 def test_the_presets_differ_from_their_base_in_what_their_names_say():
-    from prior_common.config.presets import deep_merge  # noqa: F401  (the presets are compositions)
+    from prior_cli.config_cmd import diff
 
-    blind, teacher, student = load_preset("flat-blind"), load_preset("terrain-teacher"), load_preset("perceptive")
-    assert teacher.learner.actor == "privileged" and not teacher.sensors.depth.enabled
-    assert teacher.env.curriculum and set(teacher.terrain.used_kinds) == {"pyramid_stairs", "inverted_stairs",
-                                                                           "boxes", "plane"}
-    assert teacher.rewards == blind.rewards and teacher.gait == blind.gait  # flat-blind's walking recipe
-    assert student.learner.algorithm == "distillation" and student.learner.distillation.teacher == "terrain-teacher"
-    assert student.sensors.depth.enabled and student.learner.use_depth and student.learner.actor == "estimator"
-    assert student.terrain == teacher.terrain and student.rewards == teacher.rewards
-    assert student.randomization == teacher.randomization and student.commands == teacher.commands
+    def changed(preset, base):
+        return set(diff(load_preset(base).model_dump(mode="json"), load_preset(preset).model_dump(mode="json")))
+
+    # the teacher: flat-blind's walking recipe on the terrain curriculum, with the privileged actor
+    assert changed("terrain-teacher", "flat-blind") == {
+        "name", "terrain.cols", "terrain.max_boxes", "env.curriculum", "learner.actor",
+        "learner.proprio_history_length", *(f"terrain.proportions.{k}" for k in
+                                            ("pyramid_stairs", "inverted_stairs", "boxes", "plane"))}
+    # the student: the teacher's env with the camera on, PRIOR's actor, distilled from the teacher
+    assert changed("perceptive", "terrain-teacher") == {
+        "name", "sensors.depth.enabled", "env.num_envs", "learner.algorithm", "learner.distillation.teacher",
+        "learner.distillation.teacher_action_iterations", "learner.symmetry_coef", "learner.actor",
+        "learner.proprio_history_length", "learner.use_depth", "learner.num_threads"}
+    student = load_preset("perceptive")
+    assert student.learner.actor == "estimator" and student.learner.distillation.teacher == "terrain-teacher"
