@@ -6,6 +6,8 @@ from pathlib import Path
 
 from prior_cli.common import add_preset_args, load_config
 
+SENSOR_PRESET = "perceptive"  # depth and every terrain type: what a tile or a depth snapshot needs
+
 
 def register(sub) -> None:
     p = sub.add_parser("sim", help="the simulation: export the model, snapshot its sensors")
@@ -14,13 +16,13 @@ def register(sub) -> None:
     e.add_argument("--out", required=True)
     e.add_argument("--terrain", default=None, help="terrain type of the tile to include (e.g. pyramid_stairs)")
     e.add_argument("--level", type=int, default=5, help="difficulty row of that tile")
-    add_preset_args(e)
+    add_preset_args(e, default=SENSOR_PRESET)
     e.set_defaults(func=cmd_export)
     n = s.add_parser("snapshot", help="PNGs of a depth frame, a height scan and the terrain grid")
     n.add_argument("--out", required=True)
     n.add_argument("--terrain", default="pyramid_stairs")
     n.add_argument("--level", type=int, default=6)
-    add_preset_args(n)
+    add_preset_args(n, default=SENSOR_PRESET)
     n.set_defaults(func=cmd_snapshot)
 
 

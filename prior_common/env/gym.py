@@ -105,7 +105,7 @@ class _AdapterEnv(LocomotionEnv):
         finally:
             self._in_step = False
 
-    def reset_ids(self, ids) -> None:
+    def reset_ids(self, ids, judge: bool = True) -> None:
         if self._in_step:
             ids_arr = np.asarray(ids, dtype=np.int64)
             self.final_ids = ids_arr.copy()
@@ -117,7 +117,7 @@ class _AdapterEnv(LocomotionEnv):
                     self.final_obs = self._observe(np.zeros(0, np.int64), peek=True)  # before the reset: the step heights hold
                 finally:
                     self.rng = main
-        super().reset_ids(ids)
+        super().reset_ids(ids, judge)
 
 
 def _make_env(cfg: PriorConfig | None, num_envs: int, num_threads: int | None, seed: int | None,
