@@ -34,9 +34,9 @@ def _free_endpoint() -> str:
 def _policy(cfg, env):
     import torch
 
-    from services.learner.actor_critic import PriorActor
-    from services.learner.obs_layout import ObsDims
-    from services.learner.policy import InferencePolicy
+    from services.learner.models.actor_critic import PriorActor
+    from services.learner.models.obs_layout import ObsDims
+    from services.learner.serving.policy import InferencePolicy
 
     torch.manual_seed(0)
     obs = env.get_observations()
@@ -64,9 +64,9 @@ def _run(env, policy, seconds: float) -> tuple[float, float]:
 def cmd_e2e(args) -> int:
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # idle torch threads must not spin against the servers
     from prior_common.env import LocomotionEnv
-    from services.learner.remote_env import RemoteVecEnv
-    from services.learner.router import open_router
-    from services.learner.vec_env import LocalVecEnv
+    from services.learner.envs.remote_env import RemoteVecEnv
+    from prior_common.protocol.router import open_router
+    from services.learner.envs.local_env import LocalVecEnv
 
     cfg = load_config(args)
     endpoint = _free_endpoint()

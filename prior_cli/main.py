@@ -20,7 +20,7 @@ COMMAND_MODULES = (
     "prior_common.gait.cli",  # gait build | plot | sweep
     "prior_cli.bench",  # bench sim | e2e | learner | viewer
     "services.sim_server.cli",  # sim-server
-    "services.learner.router",  # router
+    "prior_common.protocol.router",  # router
     "services.learner.cli",  # learner | export | policy-server
     "services.learner.evaluation.cli",  # eval | curves | ablate | study
     "services.viewer.cli",  # viewer

@@ -15,7 +15,7 @@ def register(sub) -> None:
 
 def cmd_policy_server(args) -> int:
     from prior_common.protocol.session import open_session
-    from services.learner.policy_server import PolicyService, serve
+    from services.learner.serving.policy_server import PolicyService, serve
 
     service = PolicyService(args.checkpoint)
     session = open_session(args.mode, connect=args.connect, listen=args.listen, config_file=args.zenoh_config)

@@ -1,5 +1,5 @@
 """`prior ship`: put a trained run's policy into the package as a named policy
-(services/learner/policies/NAME.pt + NAME.png curves + NAME.json record).
+(prior_common/policies/NAME.pt + NAME.png curves + NAME.json record).
 
 The shipped file keeps the actor and critic weights, the config and the iteration; the
 optimiser state is dropped (a shipped policy is a starting point, not a run to resume). Given
@@ -35,9 +35,9 @@ def register(sub) -> None:
 def cmd_ship(args) -> int:
     import torch
 
-    from services.learner.checkpoint import atomic_save, average_checkpoints, find_checkpoint, load_checkpoint
+    from services.learner.serving.checkpoint import atomic_save, average_checkpoints, find_checkpoint, load_checkpoint
     from services.learner.evaluation.curves import plot_curves
-    from services.learner.shipped import POLICY_DIR
+    from services.learner.serving.shipped import POLICY_DIR
 
     marks = {}
     for mark in args.mark:

@@ -21,9 +21,9 @@ def cmd_train(args) -> int:
     from pathlib import Path
 
     from prior_common.env import LocomotionEnv
-    from services.learner.checkpoint import LATEST
+    from services.learner.serving.checkpoint import LATEST
     from services.learner.runner import LearnerRunner
-    from services.learner.vec_env import LocalVecEnv
+    from services.learner.envs.local_env import LocalVecEnv
 
     cfg = load_config(args)
     env = LocalVecEnv(LocomotionEnv(cfg, num_threads=args.threads))

@@ -48,8 +48,8 @@ def play_config(args) -> tuple[str, str]:
     import json
     from pathlib import Path
 
-    from services.learner.policies import DEFAULT_POLICY, shipped_policies
-    from services.learner.shipped import load_policy
+    from prior_common.policies import DEFAULT_POLICY, shipped_policies
+    from services.learner.serving.shipped import load_policy
 
     name = args.checkpoint or (args.preset if args.preset in shipped_policies() else DEFAULT_POLICY)
     policy = load_policy(name)
@@ -85,7 +85,7 @@ def plan(args) -> list[tuple[str, list[str]]]:
     # training starts from the shipped policy of this preset, if any, when the preset is used as it is
     # (--set may change the observations or networks the shipped weights were made for)
     if checkpoint is None and not args.resume and not args.overrides:
-        from services.learner.policies import shipped_policies
+        from prior_common.policies import shipped_policies
 
         if args.preset in shipped_policies():
             checkpoint = args.preset

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import argparse
 
-DEFAULT_PRESET = "flat-blind"  # its shipped policy walks (services/learner/policies)
+DEFAULT_PRESET = "flat-blind"  # its shipped policy walks (prior_common/policies)
 
 
 def add_preset_args(p: argparse.ArgumentParser, default: str = DEFAULT_PRESET) -> None:

@@ -93,7 +93,7 @@ class LearnerConfig(BaseModel):
         "(prior_common/robot/symmetry.py); 0 = off")
     symmetric_inference: bool = Field(
         default=False, description="eval, play and the policy API act with ½ (π(o) + M π(M o)), the action averaged "
-        "with the mirrored robot's (services/learner/policy.py SymmetricPolicy): exactly mirror-equivariant, twice "
+        "with the mirrored robot's (services/learner/serving/policy.py SymmetricPolicy): exactly mirror-equivariant, twice "
         "the inference cost; training rollouts are unaffected")
     symmetry_columns: float = Field(
         default=0.25, gt=0, le=1, description="share of each mini-batch's env columns the mirror loss runs on: two "

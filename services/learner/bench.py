@@ -17,8 +17,8 @@ import torch
 
 from prior_common.config.learner import LearnerConfig
 
-from .runner import LearnerRunner
-from .synthetic_env import SyntheticVecEnv
+from services.learner.runner import LearnerRunner
+from services.learner.envs.synthetic_env import SyntheticVecEnv
 
 
 def _measure(cfg: LearnerConfig, num_envs: int, inference_steps: int, seed: int) -> dict[str, float]:

@@ -60,11 +60,11 @@ def learner_config_from_args(args: argparse.Namespace):
 def cmd_learner(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from services.learner.checkpoint import LATEST, load_checkpoint
-    from services.learner.remote_env import RemoteVecEnv
-    from services.learner.router import open_router
+    from services.learner.serving.checkpoint import LATEST, load_checkpoint
+    from services.learner.envs.remote_env import RemoteVecEnv
+    from prior_common.protocol.router import open_router
     from services.learner.runner import LearnerRunner
-    from services.learner.status_publisher import make_publishers
+    from services.learner.serving.status_publisher import make_publishers
 
     cfg = learner_config_from_args(args)
     out = Path(args.out or f"runs/{cfg.name}")
@@ -88,11 +88,11 @@ def cmd_learner(args: argparse.Namespace) -> int:
         elif args.resume and not args.play:
             print(f"[learner] --resume: no checkpoint in {out}/checkpoints, starting at iteration 0", flush=True)
         if not resumed and (args.checkpoint or args.play):
-            from services.learner.shipped import DEFAULT_POLICY, resolve_checkpoint, shipped_policies
+            from services.learner.serving.shipped import DEFAULT_POLICY, resolve_checkpoint, shipped_policies
 
             name = args.checkpoint or (cfg.name if cfg.name in shipped_policies() else DEFAULT_POLICY)
             ckpt = load_checkpoint(resolve_checkpoint(name), map_location=runner.device)
-            from services.learner.obs_layout import ObsDims
+            from services.learner.models.obs_layout import ObsDims
 
             if "obs_dims" in ckpt and ObsDims.from_json(ckpt["obs_dims"]) != runner.dims:
                 raise SystemExit(f"[learner] {name} was trained on observations {ckpt['obs_dims']}, the sim servers "
@@ -114,8 +114,8 @@ def cmd_learner(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from services.learner.export import export_onnx
-    from services.learner.shipped import resolve_checkpoint
+    from services.learner.serving.export import export_onnx
+    from services.learner.serving.shipped import resolve_checkpoint
 
     path = export_onnx(resolve_checkpoint(args.checkpoint), args.out)
     print(f"[export] wrote {path} (inputs/outputs: DEPLOY.md)")

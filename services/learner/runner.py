@@ -1,5 +1,5 @@
 """PRIOR's training loop, owned by the learner rather than rsl-rl's OnPolicyRunner, because the remote
-env is elastic: sim servers join and leave, so num_envs may change between iterations and columns
+env is elastic (envs/base.py ElasticVecEnv): sim servers join and leave, so num_envs may change between iterations and columns
 may die during a rollout.
 
 Per iteration:
@@ -12,7 +12,7 @@ Per iteration:
 `on_estimates(env_ids, height_scan_hat)` is called during collection (at most every
 `estimates_interval_s`) with numpy arrays: env_ids (n,) int64, height_scan_hat (n, 187) float32,
 for the envs in `estimate_env_ids` (learner-side indices, settable at any time). An on_estimates
-with an `env_ids()` method (services/learner/status_publisher.py: EstimatesPublisher) picks the envs
+with an `env_ids()` method (services/learner/serving/status_publisher.py: EstimatesPublisher) picks the envs
 itself at every call and gets `(env_ids, height_scan_hat or None, velocity_hat (n, 3) float32)`.
 """
 
@@ -33,13 +33,14 @@ from tensordict import TensorDict
 
 from prior_common.config.learner import LearnerConfig
 
-from .actor_critic import PriorCritic, build_actor
-from .checkpoint import CHECKPOINT_FORMAT, LATEST, atomic_save, load_checkpoint
-from .obs_layout import ObsDims
-from .policy import InferencePolicy, make_inference_policy
-from .distillation import PriorDistillation, load_teacher
-from .ppo import PriorPPO
-from .storage import PriorRolloutStorage
+from services.learner.models.actor_critic import PriorCritic, build_actor
+from services.learner.serving.checkpoint import CHECKPOINT_FORMAT, LATEST, atomic_save, load_checkpoint
+from services.learner.models.obs_layout import ObsDims
+from services.learner.serving.policy import InferencePolicy, make_inference_policy
+from services.learner.algorithms.distillation import PriorDistillation, load_teacher
+from services.learner.algorithms.ppo import PriorPPO
+from services.learner.algorithms.storage import PriorRolloutStorage
+from services.learner.envs.base import ElasticVecEnv
 
 IterationCallback = Callable[[dict[str, Any]], None]
 EstimatesCallback = Callable[[np.ndarray, np.ndarray], None]
@@ -93,7 +94,7 @@ class LearnerRunner:
     runner.learn()                            # until cfg.max_iterations, or learn(k) for k more
     """
 
-    def __init__(self, env: Any, cfg: LearnerConfig, out_dir: str | Path | None = None, *,
+    def __init__(self, env: ElasticVecEnv, cfg: LearnerConfig, out_dir: str | Path | None = None, *,
                  config_json: str | None = None, on_iteration: IterationCallback | None = None,
                  on_estimates: EstimatesCallback | None = None, estimate_env_ids: Iterable[int] = (0,),
                  estimates_interval_s: float = 0.1, print_progress: bool = True,
@@ -115,7 +116,7 @@ class LearnerRunner:
 
         self._wait_for_envs()
         obs = as_tensordict(env.get_observations())
-        self.dims = ObsDims.from_observations(obs, cfg.use_depth, int(getattr(env, "num_actions", 12)))
+        self.dims = ObsDims.from_observations(obs, cfg.use_depth, int(env.num_actions))
         self.actor = build_actor(self.dims, cfg).to(self.device)
         self.critic = PriorCritic(self.dims, cfg).to(self.device)
         self.num_envs = int(env.num_envs)
@@ -171,14 +172,14 @@ class LearnerRunner:
                 obs = self._reset_env()
             with torch.no_grad():
                 actions = self.policy.act(obs)
-                obs, rewards, dones, extras = self.env.step(actions.to(getattr(self.env, "device", "cpu")))
+                obs, rewards, dones, extras = self.env.step(actions.to(self.env.device))
                 obs = as_tensordict(obs)
                 self.policy.mark_done(dones)
             self._track_episodes(rewards, dones)
             env_log.add(extras.get("log"))
             self._publish_estimates()
             steps += 1
-            step_dt = float(getattr(self.env, "step_dt", 0.0) or 0.0)
+            step_dt = float(self.env.step_dt)
             if speed > 0 and step_dt > 0:
                 paced_steps += 1
                 ahead = paced_start + paced_steps * step_dt / speed - time.perf_counter()
@@ -241,7 +242,7 @@ class LearnerRunner:
         start = time.perf_counter()
         env_log = RolloutLog()
         step_reward_sum = 0.0
-        env_device = getattr(self.env, "device", "cpu")
+        env_device = self.env.device
         if isinstance(self.alg, PriorDistillation):
             self.alg.iteration = self.iteration  # the teacher acts during its first iterations
         with torch.no_grad():
@@ -255,9 +256,9 @@ class LearnerRunner:
                 env_log.add(extras.get("log"))
                 self._publish_estimates()
             last_obs = obs
-            valid = getattr(self.env, "valid_mask", None)
-            if valid is not None and not bool(torch.as_tensor(valid).all()):
-                columns = torch.as_tensor(valid).bool().nonzero().squeeze(-1).cpu()
+            valid = self.env.valid_mask
+            if not bool(valid.all()):
+                columns = valid.bool().nonzero().squeeze(-1).cpu()
                 self.alg.storage.keep_columns(columns)
                 last_obs = obs[columns.to(obs.device)]
                 self._columns_lost = True
@@ -296,18 +297,15 @@ class LearnerRunner:
     # ---- membership ------------------------------------------------------------------------------
     def _wait_for_envs(self) -> None:
         announced = False
-        while int(getattr(self.env, "num_envs", 0)) == 0:
+        while int(self.env.num_envs) == 0:
             if not announced:
                 print("[learner] waiting for sim servers ...", flush=True)
                 announced = True
             time.sleep(self.wait_for_envs_s)
-            sync = getattr(self.env, "sync_membership", None)
-            if callable(sync):
-                sync()
+            self.env.sync_membership()
 
     def _sync_membership(self) -> bool:
-        sync = getattr(self.env, "sync_membership", None)
-        changed = bool(sync()) if callable(sync) else False
+        changed = bool(self.env.sync_membership())
         if int(self.env.num_envs) == 0:
             self._wait_for_envs()
             changed = True
@@ -320,11 +318,7 @@ class LearnerRunner:
         return changed
 
     def _reset_env(self) -> TensorDict:
-        reset = getattr(self.env, "reset", None)
-        out = reset() if callable(reset) else None
-        if isinstance(out, tuple):
-            out = out[0]
-        obs = as_tensordict(out) if out is not None else as_tensordict(self.env.get_observations())
+        obs = as_tensordict(self.env.reset())
         if ObsDims.from_observations(obs, self.cfg.use_depth, self.dims.num_actions) != self.dims:
             raise ValueError("the env's observation sizes changed; servers with another config joined?")
         return obs

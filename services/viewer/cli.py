@@ -103,7 +103,7 @@ def cmd_viewer(args: argparse.Namespace) -> int:
               "(pass --connect ENDPOINT to watch a running system)", flush=True)
         play = ""
     if play is not None:
-        from services.learner.policies import DEFAULT_POLICY, shipped_policies
+        from prior_common.policies import DEFAULT_POLICY, shipped_policies
 
         policy = play or DEFAULT_POLICY
         if policy not in shipped_policies():

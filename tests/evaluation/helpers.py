@@ -35,7 +35,7 @@ def train_tiny(out: Path, iterations: int = 2, num_envs: int = 8, overrides: dic
     from prior_common.config.presets import deep_merge
     from prior_common.env import LocomotionEnv
     from services.learner.runner import LearnerRunner
-    from services.learner.vec_env import LocalVecEnv
+    from services.learner.envs.local_env import LocalVecEnv
 
     cfg = load_preset("flat-blind", deep_merge({"env": {"num_envs": num_envs, "num_threads": 1}, "terrain": {"rows": 3},
                                                 "learner": TINY_LEARNER}, overrides or {}))

@@ -121,7 +121,7 @@ def test_checkpoint_through_inference_policy(tmp_path, capsys):
 
 
 def test_no_shipped_policy_is_a_clear_error(tmp_path, monkeypatch):
-    import services.learner.shipped as shipped
+    import services.learner.serving.shipped as shipped
 
     monkeypatch.setattr(shipped, "POLICY_DIR", tmp_path)
     monkeypatch.chdir(tmp_path)

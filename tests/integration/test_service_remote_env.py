@@ -10,8 +10,8 @@ import torch
 
 from prior_common.config import load_preset
 from prior_common.env import LocomotionEnv
-from services.learner.remote_env import RemoteVecEnv
-from services.learner.vec_env import LocalVecEnv
+from services.learner.envs.remote_env import RemoteVecEnv
+from services.learner.envs.local_env import LocalVecEnv
 from tests.sim_server.processes import LoopbackRouter, ServerProcess, SimClient, live_ids, wait_until
 
 STEP_TIMEOUT_S = 10.0

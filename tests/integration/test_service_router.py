@@ -11,7 +11,7 @@ from tests.sim_server.processes import REPO, die_with_parent, free_endpoint, wai
 
 def test_standalone_router_relays_between_clients_and_stops_cleanly():
     endpoint = free_endpoint()
-    proc = subprocess.Popen([sys.executable, "-m", "services.learner.router", "--listen", endpoint], cwd=REPO,
+    proc = subprocess.Popen([sys.executable, "-m", "prior_common.protocol.router", "--listen", endpoint], cwd=REPO,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, preexec_fn=die_with_parent)
     try:
         lines = [proc.stdout.readline() for _ in range(2)]  # a log line, then READY

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from prior_common.config import load_preset
-from services.learner.remote_env import RemoteVecEnv
+from services.learner.envs.remote_env import RemoteVecEnv
 from services.learner.runner import LearnerRunner
 from tests.sim_server.processes import LoopbackRouter, ServerProcess, live_ids, start_servers, wait_until
 

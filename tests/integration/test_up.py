@@ -86,7 +86,7 @@ def test_up_play_walks_the_shipped_policy_without_training(tmp_path):
     steps the sim server, status is published at the policy's own iteration, and nothing is trained or saved."""
     import json
 
-    from services.learner.policies import DEFAULT_POLICY, POLICY_DIR
+    from prior_common.policies import DEFAULT_POLICY, POLICY_DIR
 
     record = json.loads((POLICY_DIR / f"{DEFAULT_POLICY}.json").read_text())
     endpoint = free_endpoint()

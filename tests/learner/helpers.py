@@ -6,7 +6,7 @@ import torch
 
 from prior_common.config.learner import EstimatorConfig, LearnerConfig
 from services.learner.runner import LearnerRunner
-from services.learner.synthetic_env import SyntheticVecEnv
+from services.learner.envs.synthetic_env import SyntheticVecEnv
 
 SMALL_ESTIMATOR = dict(proprio_encoder_hidden_dims=[64], depth_channels=[8, 8, 8], gru_dim=32,
                        height_decoder_hidden_dims=[64], next_proprio_decoder_hidden_dims=[64])

@@ -6,10 +6,10 @@ import pytest
 import torch
 
 from prior_common.config import load_preset
-from services.learner.actor_critic import PriorActor, TeacherActor
-from services.learner.distillation import PriorDistillation
-from services.learner.obs_layout import BASE_LIN_VEL, DEPTH, HEIGHT_SCAN, PHASE, PROPRIO
-from services.learner.policy import InferencePolicy
+from services.learner.models.actor_critic import PriorActor, TeacherActor
+from services.learner.algorithms.distillation import PriorDistillation
+from services.learner.models.obs_layout import BASE_LIN_VEL, DEPTH, HEIGHT_SCAN, PHASE, PROPRIO
+from services.learner.serving.policy import InferencePolicy
 from tests.learner.helpers import collect, small_runner
 
 

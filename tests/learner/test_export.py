@@ -11,8 +11,8 @@ import pytest
 import torch
 
 from services.learner.bench import bench_learner
-from services.learner.export import OnnxPolicy, export_onnx
-from services.learner.policy import InferencePolicy
+from services.learner.serving.export import OnnxPolicy, export_onnx
+from services.learner.serving.policy import InferencePolicy
 from tests.learner.helpers import small_config, small_runner
 
 PARITY_ATOL = 1e-4
@@ -110,7 +110,7 @@ def test_bench_learner_json_keys():
 def test_onnx_mirror_averaged_as_deploy_md_says_equals_symmetric_policy(tmp_path):
     """A symmetric_inference checkpoint exports the mirror maps; DEPLOY.md's two-stream recipe on the
     ONNX graph gives SymmetricPolicy's actions."""
-    from services.learner.policy import SymmetricPolicy
+    from services.learner.serving.policy import SymmetricPolicy
 
     runner = small_runner(num_envs=2, depth=False, symmetric_inference=True)
     checkpoint = runner.save(tmp_path / "model.pt")

@@ -13,7 +13,7 @@ import numpy as np
 from prior_common.config import load_preset
 from prior_common.env import LocomotionEnv
 from services.learner.runner import LearnerRunner
-from services.learner.vec_env import LocalVecEnv
+from services.learner.envs.local_env import LocalVecEnv
 from tests.learner.helpers import small_config
 
 REWARD_RISE = 0.006

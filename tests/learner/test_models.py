@@ -5,10 +5,10 @@ import torch
 from tensordict import TensorDict
 
 from prior_common.config.learner import LearnerConfig
-from services.learner.actor_critic import PriorActor, PriorCritic
-from services.learner.estimator import NEXT_PROPRIO, NEXT_VALID
-from services.learner.obs_layout import ObsDims
-from services.learner.policy import InferencePolicy, autocast_context
+from services.learner.models.actor_critic import PriorActor, PriorCritic
+from services.learner.models.estimator import NEXT_PROPRIO, NEXT_VALID
+from services.learner.models.obs_layout import ObsDims
+from services.learner.serving.policy import InferencePolicy, autocast_context
 from tests.learner.helpers import collect, small_config, small_runner
 
 DIMS = ObsDims()  # proprio 45, phase 1, height scan 187, base_lin_vel 3, depth 36 x 64, 12 actions

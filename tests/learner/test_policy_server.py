@@ -12,9 +12,9 @@ import pytest
 from prior_common.client import PolicyClient
 from prior_common.protocol.codec import ProtocolError
 from prior_common.protocol.session import open_session
-from services.learner.policy import InferencePolicy
-from services.learner.policy_server import PolicyService, serve
-from services.learner.shipped import load_policy
+from services.learner.serving.policy import InferencePolicy
+from services.learner.serving.policy_server import PolicyService, serve
+from services.learner.serving.shipped import load_policy
 from tests.learner.helpers import small_runner
 from tests.sim_server.processes import free_endpoint
 

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import torch
 
-from services.learner.checkpoint import LATEST, find_checkpoint, load_checkpoint
+from services.learner.serving.checkpoint import LATEST, find_checkpoint, load_checkpoint
 from services.learner.runner import LearnerRunner
-from services.learner.synthetic_env import SyntheticVecEnv
+from services.learner.envs.synthetic_env import SyntheticVecEnv
 from tests.learner.helpers import small_config, small_runner
 
 LEARNING_MARGIN = 0.05  # typical rise 0.12-0.14 over 15 iterations (seeds 0-3), from about -0.61

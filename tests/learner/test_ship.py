@@ -10,7 +10,7 @@ import torch
 
 from prior_cli.main import main
 from prior_common.config import load_preset
-from services.learner.shipped import load_policy
+from services.learner.serving.shipped import load_policy
 from tests.evaluation.helpers import TINY_LEARNER
 
 
@@ -18,7 +18,7 @@ from tests.evaluation.helpers import TINY_LEARNER
 def run_with_two_checkpoints(tmp_path_factory):
     from prior_common.env import LocomotionEnv
     from services.learner.runner import LearnerRunner
-    from services.learner.vec_env import LocalVecEnv
+    from services.learner.envs.local_env import LocalVecEnv
 
     out = tmp_path_factory.mktemp("ship") / "run"
     cfg = load_preset("flat-blind", {"env": {"num_envs": 8, "num_threads": 1}, "terrain": {"rows": 3},

@@ -8,9 +8,9 @@ import json
 import pytest
 
 from prior_common.config import config_from_dict, load_preset
-from services.learner.checkpoint import load_checkpoint
+from services.learner.serving.checkpoint import load_checkpoint
 from services.learner.evaluation.benchmark import EvalSettings, evaluate_checkpoint
-from services.learner.shipped import POLICY_DIR, load_policy, resolve_checkpoint, shipped_policies
+from services.learner.serving.shipped import POLICY_DIR, load_policy, resolve_checkpoint, shipped_policies
 
 SHIPPED = shipped_policies()
 

@@ -4,7 +4,7 @@ rollout-to-rollout carry included), bytes per sample, dropped columns, GAE as rs
 import torch
 from rsl_rl.algorithms import PPO
 
-from services.learner.obs_layout import DEPTH_HISTORY, PROPRIO_HISTORY
+from services.learner.models.obs_layout import DEPTH_HISTORY, PROPRIO_HISTORY
 from tests.learner.helpers import small_runner
 
 
@@ -146,7 +146,7 @@ def test_the_real_env_camera_fills_stacks_with_distinct_frames():
     the env itself repeats frames (so a stack of every step's frame would not)."""
     from prior_common.config import load_preset
     from prior_common.env import LocomotionEnv
-    from services.learner.policy import InferencePolicy
+    from services.learner.serving.policy import InferencePolicy
 
     env = LocomotionEnv(load_preset("cpu-small"), num_envs=4, num_threads=1, seed=0)
     obs = env.reset()

@@ -60,8 +60,8 @@ def test_learner_mirrors_observations_as_the_mirrored_robot_sees_them():
     import numpy as np
 
     from prior_common.env import LocomotionEnv
-    from services.learner.obs_layout import DEPTH_HISTORY, PHASE, PROPRIO_HISTORY
-    from services.learner.policy import InferencePolicy
+    from services.learner.models.obs_layout import DEPTH_HISTORY, PHASE, PROPRIO_HISTORY
+    from services.learner.serving.policy import InferencePolicy
     from tests.robot.test_symmetry import mirrored_pair_config, mirror_state
 
     env = LocomotionEnv(mirrored_pair_config(depth=True), num_envs=2, num_threads=1, seed=0)
@@ -104,7 +104,7 @@ def test_symmetric_policy_is_exactly_mirror_equivariant():
     mirrored actions at every step, histories and GRU state included; the plain policy does not."""
     import numpy as np
 
-    from services.learner.policy import InferencePolicy, SymmetricPolicy
+    from services.learner.serving.policy import InferencePolicy, SymmetricPolicy
 
     runner = small_runner(num_envs=3, depth=True)
     rng = np.random.default_rng(0)
@@ -135,10 +135,10 @@ def test_eval_and_the_policy_api_follow_symmetric_inference(tmp_path):
     mirror-averaged; --set turns it off again."""
     from prior_common.config import load_preset
     from services.learner.evaluation.benchmark import EvalSettings, evaluate_checkpoint
-    from services.learner.policy import SymmetricPolicy
-    from services.learner.policy_server import PolicyService
+    from services.learner.serving.policy import SymmetricPolicy
+    from services.learner.serving.policy_server import PolicyService
     from services.learner.runner import LearnerRunner
-    from services.learner.vec_env import LocalVecEnv
+    from services.learner.envs.local_env import LocalVecEnv
     from prior_common.env import LocomotionEnv
     from tests.evaluation.helpers import TINY_LEARNER
 

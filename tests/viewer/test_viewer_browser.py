@@ -157,7 +157,7 @@ def test_learner_status_and_estimates_reach_the_panels(chromium, viewer, sim, cl
         wait_for_scene(page, viewer)
         status = {"iteration": 42, "steps_per_s": 12345.0, "mean_reward": 3.5, "mean_episode_length": 8.5,
                   "terrain_levels": {"pyramid_stairs": 2.5, "boxes": 1.0},
-                  "servers": [{"id": SERVER_ID, "envs": 2}]}  # as services/learner/status_publisher.py sends it
+                  "servers": [{"id": SERVER_ID, "envs": 2}]}  # as services/learner/serving/status_publisher.py sends it
         hat = np.linspace(-0.2, 0.3, 2 * 17 * 11, dtype=np.float32).reshape(2, 17, 11)
         est = {"type": "estimates", "env_ids": np.array([0, 1], np.int32), "height_scan_hat": hat,
                "base_lin_vel_hat": np.array([[0.4, 0.0, 0.0], [0.1, 0.1, 0.0]], np.float32)}

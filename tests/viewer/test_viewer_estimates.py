@@ -13,9 +13,9 @@ import pytest
 from prior_common.config import load_preset
 from prior_common.protocol import EpisodeFrame, SelectRequest, decode_arrays, pack, unpack
 from prior_common.protocol import keys
-from services.learner.remote_env import RemoteVecEnv
+from services.learner.envs.remote_env import RemoteVecEnv
 from services.learner.runner import LearnerRunner
-from services.learner.status_publisher import make_publishers
+from services.learner.serving.status_publisher import make_publishers
 from tests.sim_server.processes import LoopbackRouter, ServerProcess, live_ids, wait_until
 
 pytestmark = pytest.mark.timeout(120)

@@ -89,7 +89,7 @@ def variant_config(variant: str, base: str = "paper", overrides: dict | None = N
 
 
 def _latest_iteration(run: Path) -> int:
-    from services.learner.checkpoint import LATEST, load_checkpoint
+    from services.learner.serving.checkpoint import LATEST, load_checkpoint
 
     path = run / "checkpoints" / LATEST
     if not path.is_file():
@@ -102,9 +102,9 @@ def train_variant(cfg: PriorConfig, run: Path, iterations: int, log: Callable[[s
     """Train in-process (LearnerRunner + LocalVecEnv, as `prior train`) up to `iterations` in total;
     resumes from run/checkpoints/latest.pt. Returns the final iteration."""
     from prior_common.env import LocomotionEnv
-    from services.learner.checkpoint import LATEST
+    from services.learner.serving.checkpoint import LATEST
     from services.learner.runner import LearnerRunner
-    from services.learner.vec_env import LocalVecEnv
+    from services.learner.envs.local_env import LocalVecEnv
 
     trained_as = run / "config.json"
     if trained_as.is_file():

@@ -522,15 +522,15 @@ def evaluate_checkpoint(checkpoint: str | None, settings: EvalSettings | None = 
     """The benchmark of a checkpoint (shipped policy name, file or run folder; None: the shipped default).
     The env comes from the checkpoint's own config (with `overrides` merged over it) unless `cfg` is given.
     The training mean level comes from `run`'s logs, by default the checkpoint's own run folder."""
-    from services.learner.policy import make_inference_policy
-    from services.learner.shipped import DEFAULT_POLICY, load_policy, resolve_checkpoint, shipped_policies
+    from services.learner.serving.policy import make_inference_policy
+    from services.learner.serving.shipped import DEFAULT_POLICY, load_policy, resolve_checkpoint, shipped_policies
 
     try:
         path = resolve_checkpoint(checkpoint)
     except FileNotFoundError as err:
         if checkpoint is None:
             raise FileNotFoundError(
-                f"no policy is shipped yet (services/learner/policies/{DEFAULT_POLICY}.pt is missing; shipped: "
+                f"no policy is shipped yet (prior_common/policies/{DEFAULT_POLICY}.pt is missing; shipped: "
                 f"{', '.join(shipped_policies()) or 'none'}): pass --checkpoint RUN_DIR|FILE, or --controller "
                 "standing for the scripted PD standing pose") from None
         raise err

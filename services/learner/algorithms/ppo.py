@@ -30,11 +30,11 @@ from tensordict import TensorDict
 
 from prior_common.config.learner import LearnerConfig
 
-from .actor_critic import PriorActor, PriorCritic
-from .mirror import Mirror
-from .obs_layout import DEPTH_HISTORY, PHASE, PROPRIO_HISTORY
-from .policy import InferencePolicy, autocast_context
-from .storage import PriorRolloutStorage, step_record
+from services.learner.models.actor_critic import PriorActor, PriorCritic
+from services.learner.models.mirror import Mirror
+from services.learner.models.obs_layout import DEPTH_HISTORY, PHASE, PROPRIO_HISTORY
+from services.learner.serving.policy import InferencePolicy, autocast_context
+from services.learner.algorithms.storage import PriorRolloutStorage, step_record
 
 
 class PriorPPO(PPO):

@@ -24,8 +24,8 @@ import torch
 
 from prior_common.config.learner import LearnerConfig
 
-from .actor_critic import PriorActor, build_actor
-from .obs_layout import ObsDims
+from services.learner.models.actor_critic import PriorActor, build_actor
+from services.learner.models.obs_layout import ObsDims
 
 CHECKPOINT_FORMAT = "prior-learner/1"
 LATEST = "latest.pt"

@@ -31,7 +31,7 @@ from tensordict import TensorDict
 
 from prior_common.config.learner import LearnerConfig
 
-from .obs_layout import BASE_LIN_VEL, HEIGHT_SCAN, ObsDims
+from services.learner.models.obs_layout import BASE_LIN_VEL, HEIGHT_SCAN, ObsDims
 
 VELOCITY_DIM = 3
 NEXT_PROPRIO = "next_proprio_clean"  # storage key: o_{t+1} target

@@ -22,8 +22,8 @@ from tensordict import TensorDict
 
 from prior_common.config.learner import LearnerConfig
 
-from .estimator import VELOCITY_DIM, StateEstimator
-from .obs_layout import BASE_LIN_VEL, DEPTH_HISTORY, HEIGHT_SCAN, PHASE, PROPRIO, PROPRIO_HISTORY, ObsDims
+from services.learner.models.estimator import VELOCITY_DIM, StateEstimator
+from services.learner.models.obs_layout import BASE_LIN_VEL, DEPTH_HISTORY, HEIGHT_SCAN, PHASE, PROPRIO, PROPRIO_HISTORY, ObsDims
 
 CRITIC_KEYS = [BASE_LIN_VEL, PROPRIO, HEIGHT_SCAN, PHASE]
 

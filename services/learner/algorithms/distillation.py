@@ -29,12 +29,12 @@ from tensordict import TensorDict
 
 from prior_common.config.learner import LearnerConfig
 
-from .actor_critic import PriorActor, PriorCritic, TeacherActor
-from .checkpoint import actor_from_checkpoint, load_checkpoint
-from .mirror import Mirror
-from .obs_layout import PHASE, PROPRIO_HISTORY, ObsDims
-from .policy import InferencePolicy, autocast_context, make_inference_policy
-from .storage import PriorRolloutStorage, step_record
+from services.learner.models.actor_critic import PriorActor, PriorCritic, TeacherActor
+from services.learner.serving.checkpoint import actor_from_checkpoint, load_checkpoint
+from services.learner.models.mirror import Mirror
+from services.learner.models.obs_layout import PHASE, PROPRIO_HISTORY, ObsDims
+from services.learner.serving.policy import InferencePolicy, autocast_context, make_inference_policy
+from services.learner.algorithms.storage import PriorRolloutStorage, step_record
 
 
 class PriorDistillation(Distillation):
@@ -193,7 +193,7 @@ class PriorDistillation(Distillation):
 def load_teacher(name_or_path: str | None, student_dims: ObsDims,
                  device: torch.device | str = "cpu") -> tuple[TeacherActor, LearnerConfig]:
     """The frozen teacher of learner.distillation.teacher, checked against the student's observations."""
-    from .shipped import resolve_checkpoint
+    from services.learner.serving.shipped import resolve_checkpoint
 
     if not name_or_path:
         raise ValueError("learner.algorithm 'distillation' needs learner.distillation.teacher (a checkpoint, run "

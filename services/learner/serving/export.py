@@ -18,8 +18,8 @@ from pathlib import Path
 import torch
 import torch.nn as nn
 
-from .actor_critic import PriorActor
-from .checkpoint import actor_from_checkpoint, load_checkpoint
+from services.learner.models.actor_critic import PriorActor
+from services.learner.serving.checkpoint import actor_from_checkpoint, load_checkpoint
 
 OPSET = 17
 

@@ -26,7 +26,7 @@ class PolicyService:
     """Serves one checkpoint. `handle_act` / `handle_info` map request bytes to reply bytes."""
 
     def __init__(self, checkpoint: str, device: str = "cpu"):
-        from services.learner.shipped import load_policy
+        from services.learner.serving.shipped import load_policy
 
         self.loaded = load_policy(checkpoint, device=device)
         self.device = device

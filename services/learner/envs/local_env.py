@@ -7,8 +7,9 @@ from typing import Mapping
 
 import numpy as np
 import torch
-from rsl_rl.env import VecEnv
 from tensordict import TensorDict
+
+from services.learner.envs.base import ElasticVecEnv
 
 
 def obs_to_tensordict(obs: Mapping[str, np.ndarray], device: torch.device | str = "cpu") -> TensorDict:
@@ -22,7 +23,7 @@ def log_scalars(log: Mapping[str, float]) -> dict[str, float]:
     return {k if k.startswith("/") else f"/{k}": float(v) for k, v in log.items()}
 
 
-class LocalVecEnv(VecEnv):
+class LocalVecEnv(ElasticVecEnv):
     """A LocomotionEnv stepped in this process. Membership never changes; every env is valid."""
 
     def __init__(self, env, device: torch.device | str = "cpu"):
@@ -32,6 +33,7 @@ class LocalVecEnv(VecEnv):
         self.num_envs = env.num_envs
         self.num_actions = 12
         self.max_episode_length = env.max_episode_length
+        self.step_dt = float(env.dt)
         self.valid_mask = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
         self._obs = obs_to_tensordict(env.reset(), self.device)
         self.last_log: dict[str, float] = {}
@@ -46,9 +48,6 @@ class LocalVecEnv(VecEnv):
     def reset(self) -> TensorDict:
         self._obs = obs_to_tensordict(self.env.reset(), self.device)
         return self._obs
-
-    def sync_membership(self) -> bool:
-        return False
 
     def step(self, actions: torch.Tensor):
         obs, reward, terminated, truncated, info = self.env.step(actions.detach().to("cpu", torch.float32).numpy())

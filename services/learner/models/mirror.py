@@ -11,7 +11,7 @@ import torch
 
 from prior_common.robot import symmetry
 
-from .obs_layout import BASE_LIN_VEL, DEPTH, DEPTH_HISTORY, HEIGHT_SCAN, PHASE, PROPRIO, PROPRIO_HISTORY
+from services.learner.models.obs_layout import BASE_LIN_VEL, DEPTH, DEPTH_HISTORY, HEIGHT_SCAN, PHASE, PROPRIO, PROPRIO_HISTORY
 
 
 class Mirror:

@@ -1,4 +1,4 @@
-"""Policies by name: the checkpoints shipped in services/learner/policies/ (`flat-blind`,
+"""Policies by name: the checkpoints shipped in prior_common/policies/ (`flat-blind`,
 `cpu-small`) or any checkpoint path, loaded safely (torch.load(weights_only=True))."""
 
 from __future__ import annotations
@@ -9,9 +9,9 @@ from pathlib import Path
 
 from prior_common.robot import constants as C
 
-from .checkpoint import actor_from_checkpoint, find_checkpoint, load_checkpoint
+from services.learner.serving.checkpoint import actor_from_checkpoint, find_checkpoint, load_checkpoint
 
-from .policies import DEFAULT_POLICY, POLICY_DIR, shipped_policies  # noqa: F401  (re-exported)
+from prior_common.policies import DEFAULT_POLICY, POLICY_DIR, shipped_policies  # noqa: F401  (re-exported)
 
 
 def resolve_checkpoint(name_or_path: str | None) -> Path:
@@ -43,7 +43,7 @@ class LoadedPolicy:
 
     def inference_policy(self, num_envs: int, device: str = "cpu"):
         """Its deterministic policy for num_envs envs (mirror-averaged if its config says so)."""
-        from .policy import make_inference_policy
+        from services.learner.serving.policy import make_inference_policy
 
         return make_inference_policy(self.actor, num_envs, device, symmetric=self.symmetric_inference)
 

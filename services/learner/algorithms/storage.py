@@ -29,9 +29,9 @@ import torch
 from rsl_rl.storage import RolloutStorage
 from tensordict import TensorDict
 
-from .estimator import NEXT_PROPRIO, NEXT_VALID
-from .history import distinct_history_index, episode_starts, gather_history, history_index
-from .obs_layout import (BASE_LIN_VEL, DEPTH, DEPTH_HISTORY, HEIGHT_SCAN, PHASE, PROPRIO, PROPRIO_CLEAN,
+from services.learner.models.estimator import NEXT_PROPRIO, NEXT_VALID
+from services.learner.models.history import distinct_history_index, episode_starts, gather_history, history_index
+from services.learner.models.obs_layout import (BASE_LIN_VEL, DEPTH, DEPTH_HISTORY, HEIGHT_SCAN, PHASE, PROPRIO, PROPRIO_CLEAN,
                          PROPRIO_HISTORY, ObsDims)
 
 DEPTH_STORAGE_DTYPE = torch.float16  # depth is normalised to [0, 1]: fp16 keeps ~5e-4 resolution

@@ -24,11 +24,11 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from .actor_critic import PriorActor
-from .history import FrameHistory
-from .mirror import Mirror
-from .obs_layout import DEPTH, DEPTH_HISTORY, PHASE, PROPRIO, PROPRIO_HISTORY
-from .storage import DEPTH_STORAGE_DTYPE
+from services.learner.models.actor_critic import PriorActor
+from services.learner.models.history import FrameHistory
+from services.learner.models.mirror import Mirror
+from services.learner.models.obs_layout import DEPTH, DEPTH_HISTORY, PHASE, PROPRIO, PROPRIO_HISTORY
+from services.learner.algorithms.storage import DEPTH_STORAGE_DTYPE
 
 
 def autocast_context(device: torch.device | str, precision: str):

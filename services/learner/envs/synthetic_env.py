@@ -15,11 +15,12 @@ reset; in between the frame repeats exactly, as LocomotionEnv's does.
 from __future__ import annotations
 
 import torch
-from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
+from services.learner.envs.base import ElasticVecEnv
 
-class SyntheticVecEnv(VecEnv):
+
+class SyntheticVecEnv(ElasticVecEnv):
     def __init__(self, num_envs: int = 16, depth_shape: tuple[int, int] | None = (36, 64), episode_length: int = 50,
                  termination_prob: float = 0.01, seed: int = 0, device: str = "cpu",
                  schedule: dict[int, int] | None = None, kills: dict[int, list[int]] | None = None,
@@ -59,7 +60,7 @@ class SyntheticVecEnv(VecEnv):
             self.valid_mask[self.kill_columns] = False
         return self._observations(), rewards, dones, extras
 
-    # ---- elastic membership (ARCHITECTURE.md, learner VecEnv contract) ----------------------------
+    # ---- elastic membership (envs/base.py) --------------------------------------------------------
     def sync_membership(self) -> bool:
         self.syncs += 1
         new_size = self.schedule.get(self.syncs)

@@ -22,7 +22,6 @@ from typing import Any
 import numpy as np
 import torch
 import zenoh
-from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
 from prior_common.protocol import keys
@@ -37,7 +36,8 @@ from prior_common.protocol.messages import (
     StepReply,
     StepRequest,
 )
-from services.learner.vec_env import log_scalars, obs_to_tensordict
+from services.learner.envs.base import ElasticVecEnv
+from services.learner.envs.local_env import log_scalars, obs_to_tensordict
 
 log = logging.getLogger("prior.learner.remote_env")
 
@@ -87,7 +87,7 @@ class TransportStats:
         return max(self.wall_s - self.server_sim_s, 0.0)
 
 
-class RemoteVecEnv(VecEnv):
+class RemoteVecEnv(ElasticVecEnv):
     def __init__(self, session: zenoh.Session, device: str | torch.device = "cpu", *, step_timeout_s: float = 10.0,
                  request_timeout_s: float = 30.0, min_servers: int = 0, wait_for_servers_s: float = 0.0,
                  reply_limits: Limits = REPLY_LIMITS, preset: str | None = None):
