@@ -112,7 +112,8 @@ class LearnerConfig(BaseModel):
     # State estimator and the paper's ablation switches
     proprio_history_length: int = Field(default=10, ge=1, description="H1: proprio frames stacked for the estimator")
     depth_history_length: int = Field(default=2, ge=1, description="H2: depth frames stacked for the estimator")
-    use_depth: bool = Field(default=True, description="False = ablation 'w/o d^{H2}': no depth input to the estimator")
+    use_depth: bool = Field(default=True, description="False = ablation 'w/o d^{H2}': no depth input to the estimator. "
+                            "In a PriorConfig it is sensors.depth.enabled unless set, and may not disagree with it")
     use_height_estimation: bool = Field(
         default=True, description="False = ablation 'w/o m_hat': no height decoder and no height-scan loss term")
     estimator: EstimatorConfig = Field(default_factory=EstimatorConfig)
@@ -122,7 +123,8 @@ class LearnerConfig(BaseModel):
         default="fp32", description="bf16 runs forward/backward under torch.autocast(bfloat16); weights stay fp32")
     device: Literal["auto", "cpu", "cuda"] = Field(default="auto", description="auto = cuda when available")
     num_threads: int | None = Field(default=None, description="torch intra-op threads (None = torch default)")
-    seed: int = Field(default=1, description="torch seed for weights and action sampling")
+    seed: int | None = Field(default=None, description="torch seed for weights and action sampling (None: the "
+                             "config's seed + 1)")
 
     # Run length and checkpoints
     max_iterations: int = Field(default=12000, ge=1, description="total PPO iterations of a run (resume included)")

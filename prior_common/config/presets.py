@@ -63,17 +63,6 @@ def _resolve(name_or_path: str, seen: tuple[str, ...] = ()) -> dict:
     return data
 
 
-def _with_default_reward_terms(data: dict) -> dict:
-    """A preset's rewards.terms override the default terms one by one instead of replacing the set."""
-    terms = data.get("rewards", {}).get("terms")
-    if not isinstance(terms, dict):
-        return data
-    from prior_common.config.schema import default_reward_terms
-
-    defaults = {k: t.model_dump() for k, t in default_reward_terms().items()}
-    return deep_merge(data, {"rewards": {"terms": deep_merge(defaults, terms)}})
-
-
 def _format(err: ValidationError, source: str) -> str:
     lines = [f"invalid configuration ({source}):"]
     for e in err.errors():
@@ -87,7 +76,6 @@ def load_preset(name_or_path: str = "cpu-small", overrides: dict[str, Any] | Non
     data = _resolve(name_or_path)
     if overrides:
         data = deep_merge(data, overrides)
-    data = _with_default_reward_terms(data)
     data.setdefault("name", Path(name_or_path).stem)
     try:
         return PriorConfig.model_validate(data)

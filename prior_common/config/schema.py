@@ -155,6 +155,7 @@ def default_reward_terms() -> dict[str, RewardTerm]:
         "joint_limits": T(weight=-2.0),
         "feet_distance": T(weight=-1.0, params={"min": 0.12}),
         "joint_deviation": T(weight=-0.5, params={"joints": ["hip_roll", "hip_yaw"]}),
+        "alive": T(weight=0.0),
         # landing state (Table I)
         "feet_air_time": T(weight=1.25, params={"threshold": 0.3}),
         "feet_slide": T(weight=-0.10),
@@ -162,14 +163,26 @@ def default_reward_terms() -> dict[str, RewardTerm]:
         "swing_height": T(weight=-20.0, params={"target": 0.08}),
         "stumble": T(weight=-30.0),
         "foot_edge": T(weight=-2.00, params={"margin": 0.06}),
-        # gait-aware (Table III), r = exp(-λ e) with λ from gait.lambdas
-        "gait_pos": T(weight=0.10),
-        "gait_vel": T(weight=0.05),
-        "gait_delta": T(weight=0.05),
-        "gait_ankle": T(weight=0.05),
-        "gait_contact": T(weight=0.10),
+        # gait-aware (Table III), r = exp(-λ e); e: ||θ − θ_d||² (rad²), ||v_b − v_cmd||² ((m/s)²),
+        # ||Δθ − Δθ_d||₁ per control step (rad), Σ ankle (θ − θ_d)² (rad²), mean |contact − r(φ)|
+        "gait_pos": T(weight=0.10, params={"lambda": 5.0}),
+        "gait_vel": T(weight=0.05, params={"lambda": 4.0}),
+        "gait_delta": T(weight=0.05, params={"lambda": 5.0}),
+        "gait_ankle": T(weight=0.05, params={"lambda": 20.0}),
+        "gait_contact": T(weight=0.10, params={"lambda": 3.0}),
     }
 
+
+def _positive_lambda(params: dict) -> None:
+    if "lambda" in params and not float(params["lambda"]) > 0:  # type: ignore[arg-type]
+        raise ValueError(f"lambda must be > 0, got {params['lambda']}")
+
+
+# Checks of a term's params, run when the config is loaded (a bad name fails there, not at the first step).
+PARAM_CHECKS = {
+    "joint_deviation": lambda p: C.leg_joint_indices(p.get("joints", ())),
+    **{name: _positive_lambda for name in ("gait_pos", "gait_vel", "gait_delta", "gait_ankle", "gait_contact")},
+}
 
 LANDING_TERMS = ("feet_air_time", "feet_slide", "double_air", "swing_height", "stumble", "foot_edge")
 GAIT_TERMS = ("gait_pos", "gait_vel", "gait_delta", "gait_ankle", "gait_contact")
@@ -179,14 +192,28 @@ class RewardsConfig(Strict):
     terms: dict[str, RewardTerm] = Field(default_factory=default_reward_terms)
     only_positive: bool = Field(False, description="Clip the summed reward at 0 (legged_gym option).")
 
+    @field_validator("terms", mode="before")
+    @classmethod
+    def _over_the_defaults(cls, value):
+        """Given terms override the default terms one by one (weight, and params key by key); a term not
+        given keeps its default, so a record written before a term existed loads with it at its default."""
+        if not isinstance(value, dict):
+            return value
+        from prior_common.config.presets import deep_merge
+
+        given = {k: (t.model_dump() if isinstance(t, RewardTerm) else t) for k, t in value.items()}
+        merged = {k: t.model_dump() for k, t in default_reward_terms().items()}
+        for name, term in given.items():
+            merged[name] = deep_merge(merged[name], term) if name in merged and isinstance(term, dict) else term
+        return merged
+
     @field_validator("terms")
     @classmethod
     def _known_terms(cls, value):
-        from prior_common.env.rewards import PARAM_CHECKS, REWARD_FUNCTIONS
-
-        unknown = sorted(set(value) - set(REWARD_FUNCTIONS))
+        known = default_reward_terms()
+        unknown = sorted(set(value) - set(known))
         if unknown:
-            raise ValueError(f"rewards.terms: unknown term(s) {unknown}; known: {sorted(REWARD_FUNCTIONS)}")
+            raise ValueError(f"rewards.terms: unknown term(s) {unknown}; known: {sorted(known)}")
         for name, term in value.items():
             if name in PARAM_CHECKS:
                 try:
@@ -216,9 +243,13 @@ class EnvConfig(Strict):
         return self.physics_dt * self.decimation
 
 
+GAIT_LAMBDA_TERMS = {"pos": "gait_pos", "vel": "gait_vel", "delta": "gait_delta", "ankle": "gait_ankle",
+                     "contact": "gait_contact"}
+
+
 class PriorConfig(Strict):
     name: str = "default"
-    seed: int = 0
+    seed: int = Field(0, description="The one seed: the env's RNG; learner.seed and terrain.seed follow it unless set")
     robot: RobotConfig = RobotConfig()
     terrain: TerrainConfig = TerrainConfig()
     sensors: SensorsConfig = SensorsConfig()
@@ -228,3 +259,48 @@ class PriorConfig(Strict):
     gait: GaitConfig = GaitConfig()
     env: EnvConfig = EnvConfig()
     learner: LearnerConfig = LearnerConfig()
+
+    @model_validator(mode="before")
+    @classmethod
+    def _one_fact_each(cls, data):
+        """A config dict as written (a preset, or a checkpoint's record): gait λ moved into the gait terms'
+        params (configs before they lived there kept them in gait.reward_lambdas); learner.use_depth is
+        sensors.depth.enabled unless set, and may not disagree with it."""
+        if not isinstance(data, dict):
+            return data
+        data = dict(data)
+        gait = data.get("gait")
+        if isinstance(gait, dict) and "reward_lambdas" in gait:
+            gait = dict(gait)
+            lambdas = gait.pop("reward_lambdas") or {}
+            data["gait"] = gait
+            rewards = dict(data.get("rewards") or {})
+            terms = {k: dict(v) for k, v in (rewards.get("terms") or {}).items()}
+            for key, value in lambdas.items():
+                term = terms.setdefault(GAIT_LAMBDA_TERMS[key], {})
+                term["params"] = {**term.get("params", {}), "lambda": value}
+            rewards["terms"] = terms
+            data["rewards"] = rewards
+        sensors = data.get("sensors") or {}
+        depth = (sensors.get("depth") or {}) if isinstance(sensors, dict) else {}
+        enabled = depth.get("enabled", True) if isinstance(depth, dict) else getattr(depth, "enabled", True)
+        learner = data.get("learner")
+        use_depth = learner.get("use_depth") if isinstance(learner, dict) else getattr(learner, "use_depth", None)
+        if use_depth is None:
+            data["learner"] = {**(learner if isinstance(learner, dict) else {}), "use_depth": bool(enabled)} \
+                if not isinstance(learner, LearnerConfig) else learner
+        elif bool(use_depth) != bool(enabled):
+            raise ValueError(f"learner.use_depth is {use_depth} but sensors.depth.enabled is {enabled}: "
+                             "the policy reads depth exactly when the sim casts it (set both, or only the sensor)")
+        return data
+
+    @model_validator(mode="after")
+    def _derived_seeds(self):
+        """learner.seed and terrain.seed left unset follow the one seed (seed + 1 and seed, the values
+        they had as separate defaults)."""
+        if self.learner.seed is None:
+            object.__setattr__(self, "learner", self.learner.model_copy(update={"seed": self.seed + 1}))
+        if self.terrain.seed is None:
+            object.__setattr__(self, "terrain", self.terrain.model_copy(update={"seed": self.seed}))
+        return self
+

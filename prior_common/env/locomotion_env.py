@@ -391,7 +391,6 @@ class LocomotionEnv:
         timed_out = self.episode_length >= self.max_episode_length
         reasons = {"base_contact": base_contact, "tilt": tilt, "low_base": low, "diverged": diverged}
 
-        lam = cfg.gait.reward_lambdas
         state = StepState(
             dt=self.dt, commands=self.commands, base_lin_vel=lin, base_ang_vel=ang, projected_gravity=gravity,
             base_height=np.nan_to_num(height), q=np.nan_to_num(q), qd=np.nan_to_num(qd), qd_prev=self.prev_qd,
@@ -401,7 +400,6 @@ class LocomotionEnv:
             foot_contact=contact, foot_force=force, first_contact=first, air_time_at_touchdown=air_at_touchdown,
             foot_edge_distance=edge, failed=failed, theta_d=self.gait.theta_d, dtheta_d=self.gait.dtheta_d,
             contact_ref=self.gait.contact_ref, standing=self.gait.standing, ankle_idx=self.gait.ankle_indices,
-            lambdas={"pos": lam.pos, "vel": lam.vel, "delta": lam.delta, "ankle": lam.ankle, "contact": lam.contact},
         )
         if np.any(diverged):  # keep NaNs out of rewards; those envs are reset right after
             for name in ("base_lin_vel", "base_ang_vel", "projected_gravity", "foot_vel", "foot_height", "torques",

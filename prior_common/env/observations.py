@@ -6,13 +6,14 @@ import functools
 
 import numpy as np
 
+from prior_common.robot import constants as C
+
 # Scales keep every proprio entry O(1) for the networks (legged_gym's choices).
 ANG_VEL_SCALE = 0.25
 JOINT_VEL_SCALE = 0.05
 COMMAND_SCALE = np.array([2.0, 2.0, 0.25])
 PROPRIO_DIM = 45
-PROPRIO_LAYOUT = (("ang_vel", 3), ("projected_gravity", 3), ("command", 3), ("joint_pos", 12),
-                  ("joint_vel", 12), ("prev_action", 12))
+PROPRIO_LAYOUT = C.PROPRIO_LAYOUT  # the robot's proprioception, in order (robot/constants.py)
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -13,7 +13,8 @@ from typing import Callable
 
 import numpy as np
 
-from prior_common.robot.constants import LEG_JOINT_NAMES, LEG_JOINTS_PER_SIDE
+from prior_common.config.schema import default_reward_terms
+from prior_common.robot.constants import leg_joint_indices
 
 
 @dataclass
@@ -50,7 +51,6 @@ class StepState:
     contact_ref: np.ndarray  # (N, 2)
     standing: np.ndarray  # (N,) bool
     ankle_idx: np.ndarray = field(default_factory=lambda: np.array([4, 10]))
-    lambdas: dict[str, float] = field(default_factory=dict)
 
 
 RewardFn = Callable[[StepState, dict], np.ndarray]
@@ -140,15 +140,6 @@ def joint_limits(s, p):
 JOINT_DEVIATION_DEFAULT = ("hip_roll", "hip_yaw")
 
 
-def leg_joint_indices(names) -> list[int]:
-    """Columns of the (N, 12) leg arrays for leg joint suffixes such as "hip_roll" (both sides)."""
-    names = list(names)
-    unknown = sorted(set(names) - set(LEG_JOINTS_PER_SIDE))
-    if unknown:
-        raise ValueError(f"unknown leg joint(s) {unknown}; leg joints are {list(LEG_JOINTS_PER_SIDE)}")
-    return [i for i, n in enumerate(LEG_JOINT_NAMES) if n.split("_", 1)[1] in names]
-
-
 @reward
 def joint_deviation(s, p):
     """Σ |q − q_default| over the joints named in params["joints"] (leg joint suffixes such as
@@ -157,12 +148,6 @@ def joint_deviation(s, p):
     exp(−λe), no longer pull it out of."""
     idx = leg_joint_indices(p.get("joints", JOINT_DEVIATION_DEFAULT))
     return np.sum(np.abs(s.q[:, idx] - s.q_default[idx]), axis=1)
-
-
-# Checks of a term's params, run when the config is loaded (a bad name fails there, not at the first step).
-PARAM_CHECKS: dict[str, Callable[[dict], object]] = {
-    "joint_deviation": lambda p: leg_joint_indices(p.get("joints", JOINT_DEVIATION_DEFAULT)),
-}
 
 
 @reward
@@ -215,38 +200,44 @@ def foot_edge(s, p):
     return np.sum(near & s.foot_contact, axis=1).astype(np.float64)
 
 
-# ---- gait-aware (paper Table III): r = exp(−λ e) ---------------------------------------------
+# ---- gait-aware (paper Table III): r = exp(−λ e), λ the term's params["lambda"] -------------------
 
 @reward
 def gait_pos(s, p):
     e = np.sum((s.q - s.theta_d) ** 2, axis=1)
-    return np.exp(-s.lambdas.get("pos", 5.0) * e)
+    return np.exp(-p.get("lambda", 5.0) * e)
 
 
 @reward
 def gait_vel(s, p):
     actual = np.concatenate([s.base_lin_vel[:, :2], s.base_ang_vel[:, 2:3]], axis=1)
     e = np.sum((actual - s.commands) ** 2, axis=1)
-    return np.exp(-s.lambdas.get("vel", 4.0) * e)
+    return np.exp(-p.get("lambda", 4.0) * e)
 
 
 @reward
 def gait_delta(s, p):
     e = np.sum(np.abs(s.dq - s.dtheta_d), axis=1)
-    return np.exp(-s.lambdas.get("delta", 5.0) * e)
+    return np.exp(-p.get("lambda", 5.0) * e)
 
 
 @reward
 def gait_ankle(s, p):
     i = s.ankle_idx
     e = np.sum((s.q[:, i] - s.theta_d[:, i]) ** 2, axis=1)
-    return np.exp(-s.lambdas.get("ankle", 20.0) * e)
+    return np.exp(-p.get("lambda", 20.0) * e)
 
 
 @reward
 def gait_contact(s, p):
     e = np.mean(np.abs(s.foot_contact.astype(np.float64) - s.contact_ref), axis=1)
-    return np.exp(-s.lambdas.get("contact", 3.0) * e)
+    return np.exp(-p.get("lambda", 3.0) * e)
+
+
+# The config names the terms (schema.default_reward_terms); this module implements one function for each.
+if set(REWARD_FUNCTIONS) != set(default_reward_terms()):
+    raise ImportError(f"reward terms implemented {sorted(REWARD_FUNCTIONS)} differ from the config's "
+                      f"{sorted(default_reward_terms())}")
 
 
 def compute_rewards(state: StepState, terms: dict, only_positive: bool = False):

@@ -101,16 +101,6 @@ class PreprocessConfig(_Strict):
     phase_filter_sigma: float = Field(default=0.01, ge=0, description="Gaussian σ on the cycle (fraction of it)")
 
 
-class RewardLambdas(_Strict):
-    """λ_i of r_i = exp(−λ_i e_i). Paper weights: pos 0.10, vel 0.05, delta 0.05, ankle 0.05."""
-
-    pos: float = Field(default=5.0, gt=0, description="e = ||θ − θ_d||² over the 12 leg joints (rad²)")
-    vel: float = Field(default=4.0, gt=0, description="e = ||v_b − v_cmd||² ((m/s)²)")
-    delta: float = Field(default=5.0, gt=0, description="e = ||Δθ − Δθ_d||₁ per control step (rad)")
-    ankle: float = Field(default=20.0, gt=0, description="e = Σ_{L,R} (θ_ankle − θ_d,ankle)² (rad²)")
-    contact: float = Field(default=3.0, gt=0, description="e = mean over feet |contact − r(φ)| in [0, 1]")
-
-
 class GaitConfig(_Strict):
     """Everything the template builder and the GaitGenerator read."""
 
@@ -137,7 +127,6 @@ class GaitConfig(_Strict):
     human: HumanMappingConfig = HumanMappingConfig()
     clip: ClipContactConfig = ClipContactConfig()
     preprocess: PreprocessConfig = PreprocessConfig()
-    reward_lambdas: RewardLambdas = RewardLambdas()
 
     def resolved_library_path(self) -> Path:
         return self.library_path if self.library_path is not None else SHIPPED_LIBRARY

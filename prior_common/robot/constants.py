@@ -13,6 +13,15 @@ ARM_JOINTS_PER_SIDE = ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow
 WAIST_JOINTS = ("waist_yaw", "waist_roll", "waist_pitch")
 
 LEG_JOINT_NAMES = tuple(f"{s}_{j}" for s in ("left", "right") for j in LEG_JOINTS_PER_SIDE)
+
+
+def leg_joint_indices(names) -> list[int]:
+    """Columns of the (N, 12) leg arrays for leg joint suffixes such as "hip_roll" (both sides)."""
+    names = list(names)
+    unknown = sorted(set(names) - set(LEG_JOINTS_PER_SIDE))
+    if unknown:
+        raise ValueError(f"unknown leg joint(s) {unknown}; leg joints are {list(LEG_JOINTS_PER_SIDE)}")
+    return [i for i, n in enumerate(LEG_JOINT_NAMES) if n.split("_", 1)[1] in names]
 ARM_JOINT_NAMES = tuple(f"{s}_{j}" for s in ("left", "right") for j in ARM_JOINTS_PER_SIDE)
 JOINT_NAMES = LEG_JOINT_NAMES + WAIST_JOINTS + ARM_JOINT_NAMES  # the 23 actuated joints, in order
 NUM_JOINTS = len(JOINT_NAMES)  # 23
@@ -49,3 +58,8 @@ ROBOT_GEOM_GROUP = 1
 _STIFF = ("hip_pitch", "knee", "ankle_pitch")
 KP_OVERRIDES = {f"{s}_{j}": 200.0 for s in ("left", "right") for j in _STIFF} | {w: 200.0 for w in WAIST_JOINTS}
 KD_OVERRIDES = {name: 4.0 for name in KP_OVERRIDES}
+
+# o_t, the proprioceptive observation (45): its parts in order. The env builds it (env/observations.py);
+# the mirror maps (symmetry.py) and a deployment (DEPLOY.md) read it in this order.
+PROPRIO_LAYOUT = (("ang_vel", 3), ("projected_gravity", 3), ("command", 3), ("joint_pos", 12),
+                  ("joint_vel", 12), ("prev_action", 12))

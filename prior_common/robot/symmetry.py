@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from prior_common.env.observations import PROPRIO_LAYOUT
 from prior_common.robot import constants as C
 
 _SIDES = {"left": "right", "right": "left"}
@@ -43,7 +42,7 @@ def _proprio_mirror() -> tuple[np.ndarray, np.ndarray]:
              "command": (np.arange(3), COMMAND_SIGN), "joint_pos": (LEG_PERM, LEG_SIGN),
              "joint_vel": (LEG_PERM, LEG_SIGN), "prev_action": (LEG_PERM, LEG_SIGN)}
     perm, sign, start = [], [], 0
-    for name, size in PROPRIO_LAYOUT:
+    for name, size in C.PROPRIO_LAYOUT:
         p, s = parts[name]
         assert len(p) == size, name
         perm.append(start + p)

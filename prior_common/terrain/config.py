@@ -68,7 +68,8 @@ class TerrainConfig(BaseModel):
         description="Box geom slots per env; every tile of the grid must fit (unused slots have size 0).",
     )
     max_init_level: int = Field(0, ge=0, description="Initial terrain level of each env is uniform in [0, this].")
-    seed: int = Field(0, ge=0, description="Seed of the terrain grid (tile contents are a function of seed, row, col).")
+    seed: int | None = Field(None, ge=0, description="Seed of the terrain grid (tile contents are a function of seed, "
+                             "row, col); None: the config's seed.")
 
     @field_validator("step_height", "box_height", "gap_width")
     @classmethod

@@ -58,7 +58,7 @@ class TerrainGrid:
 
     def _build(self, row: int, col: int) -> Tile:
         kind = self.kinds[col]
-        rng = np.random.default_rng(np.random.SeedSequence([self.cfg.seed, row, col]))
+        rng = np.random.default_rng(np.random.SeedSequence([self.cfg.seed or 0, row, col]))
         tile = GENERATORS[kind](self.difficulty(row), self.cfg, rng)
         return dataclasses.replace(tile, row=row, col=col, level=row)
 

@@ -52,14 +52,6 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
-def as_tensordict(obs: Any) -> TensorDict:
-    """The env's observation (a TensorDict, or a dict of arrays) as a float TensorDict on its device."""
-    if isinstance(obs, TensorDict):
-        return obs
-    tensors = {k: torch.as_tensor(v) for k, v in obs.items()}
-    return TensorDict(tensors, batch_size=[next(iter(tensors.values())).shape[0]])
-
-
 class RolloutLog:
     """Mean over a rollout of every scalar in extras["log"] (NaN/None entries skipped). Keys lose
     rsl-rl's leading "/" ("/reward/feet_slide" -> "reward/feet_slide")."""
@@ -112,10 +104,10 @@ class LearnerRunner:
         self.device = resolve_device(cfg.device)
         if cfg.num_threads:
             torch.set_num_threads(cfg.num_threads)
-        torch.manual_seed(cfg.seed)
+        torch.manual_seed(cfg.seed if cfg.seed is not None else 1)
 
         self._wait_for_envs()
-        obs = as_tensordict(env.get_observations())
+        obs = env.get_observations()
         self.dims = ObsDims.from_observations(obs, cfg.use_depth, int(env.num_actions))
         self.actor = build_actor(self.dims, cfg).to(self.device)
         self.critic = PriorCritic(self.dims, cfg).to(self.device)
@@ -173,7 +165,6 @@ class LearnerRunner:
             with torch.no_grad():
                 actions = self.policy.act(obs)
                 obs, rewards, dones, extras = self.env.step(actions.to(self.env.device))
-                obs = as_tensordict(obs)
                 self.policy.mark_done(dones)
             self._track_episodes(rewards, dones)
             env_log.add(extras.get("log"))
@@ -249,7 +240,6 @@ class LearnerRunner:
             for _ in range(self.cfg.num_steps_per_env):
                 actions = self.alg.act(obs)
                 obs, rewards, dones, extras = self.env.step(actions.to(env_device))
-                obs = as_tensordict(obs)
                 self.alg.process_env_step(obs, rewards, dones, extras)
                 step_reward_sum += float(rewards.float().mean())
                 self._track_episodes(rewards, dones)
@@ -318,7 +308,7 @@ class LearnerRunner:
         return changed
 
     def _reset_env(self) -> TensorDict:
-        obs = as_tensordict(self.env.reset())
+        obs = self.env.reset()
         if ObsDims.from_observations(obs, self.cfg.use_depth, self.dims.num_actions) != self.dims:
             raise ValueError("the env's observation sizes changed; servers with another config joined?")
         return obs

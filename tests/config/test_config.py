@@ -126,3 +126,37 @@ def test_validate_assignment():
     cfg = PriorConfig()
     with pytest.raises(ValueError, match="num_envs"):
         cfg.env.num_envs = 0
+
+
+def test_use_depth_is_the_depth_sensor_unless_set_and_never_disagrees():
+    from prior_common.config import ConfigError
+
+    assert load_preset("paper", {"sensors": {"depth": {"enabled": False}}}).learner.use_depth is False
+    assert load_preset("paper").learner.use_depth is True
+    with pytest.raises(ConfigError, match="learner.use_depth is False but sensors.depth.enabled is True"):
+        load_preset("paper", {"learner": {"use_depth": False}})
+    with pytest.raises(ConfigError, match="use_depth is True but sensors.depth.enabled is False"):
+        load_preset("flat-blind", {"learner": {"use_depth": True}})
+
+
+def test_one_seed_drives_the_learner_and_the_terrain_unless_set():
+    default = load_preset("paper")
+    assert (default.seed, default.learner.seed, default.terrain.seed) == (0, 1, 0)  # the former separate defaults
+    moved = load_preset("paper", {"seed": 7})
+    assert (moved.learner.seed, moved.terrain.seed) == (8, 7)
+    pinned = load_preset("paper", {"seed": 7, "learner": {"seed": 3}})
+    assert pinned.learner.seed == 3
+
+
+def test_gait_lambdas_are_term_params_and_old_records_migrate():
+    cfg = load_preset("cpu-small")
+    assert cfg.rewards.terms["gait_pos"].params["lambda"] == 2.0
+    assert cfg.rewards.terms["gait_ankle"].params["lambda"] == 20.0
+    old = load_preset("paper").model_dump(mode="json")
+    for term in ("gait_pos", "gait_vel", "gait_delta", "gait_ankle", "gait_contact"):
+        old["rewards"]["terms"][term]["params"] = {}
+    old["gait"]["reward_lambdas"] = {"pos": 2.0, "vel": 4.0, "delta": 5.0, "ankle": 20.0, "contact": 3.0}
+    migrated = config_from_dict(old)
+    assert migrated.rewards.terms["gait_pos"].params == {"lambda": 2.0}
+    with pytest.raises(ConfigError, match="lambda must be > 0"):
+        load_preset("paper", {"rewards": {"terms": {"gait_vel": {"weight": 0.1, "params": {"lambda": -1}}}}})

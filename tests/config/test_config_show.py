@@ -45,9 +45,9 @@ def test_show_round_trips(capsys):
 
 
 def test_set_is_applied(capsys):
-    rc, out, _ = run(capsys, "--preset", "paper", "--set", "env.num_envs=7", "--set", "learner.use_depth=false")
+    rc, out, _ = run(capsys, "--preset", "paper", "--set", "env.num_envs=7", "--set", "sensors.depth.enabled=false")
     data = yaml.safe_load(out)
-    assert rc == 0 and data["env"]["num_envs"] == 7 and data["learner"]["use_depth"] is False
+    assert rc == 0 and data["env"]["num_envs"] == 7 and data["learner"]["use_depth"] is False  # it follows the sensor
     rc, out, _ = run(capsys, "--preset", "paper", "--diff", "paper", "--set", "env.num_envs=7")
     assert rc == 0 and out == "env.num_envs: 1024 -> 7\n"  # --set changes the preset, not the base
 

@@ -22,7 +22,7 @@ def state(n=2, **kw) -> StepState:
         foot_contact=np.ones((n, 2), bool), foot_force=z(2, 3), first_contact=np.zeros((n, 2), bool),
         air_time_at_touchdown=z(2), foot_edge_distance=np.full((n, 2), np.inf), failed=np.zeros(n, bool),
         theta_d=z(12), dtheta_d=z(12), contact_ref=np.ones((n, 2)), standing=np.zeros(n, bool),
-        ankle_idx=np.array([4, 10]), lambdas={"pos": 5.0, "vel": 4.0, "delta": 5.0, "ankle": 20.0, "contact": 3.0},
+        ankle_idx=np.array([4, 10]),
     )
     base.update(kw)
     return StepState(**base)
@@ -261,11 +261,12 @@ def test_gait_contact():
     assert r("gait_contact", s) == pytest.approx([1.0, 1.0])
 
 
-def test_lambdas_come_from_the_state():
+def test_the_gait_kernels_lambda_comes_from_the_terms_params():
     q, th = np.zeros((1, 12)), np.zeros((1, 12))
     q[0, 0] = 0.1
-    s = state(n=1, q=q, theta_d=th, lambdas={"pos": 100.0})
-    assert r("gait_pos", s) == pytest.approx([math.exp(-1.0)])
+    s = state(n=1, q=q, theta_d=th)
+    assert r("gait_pos", s, **{"lambda": 100.0}) == pytest.approx([math.exp(-1.0)])
+    assert r("gait_pos", s) == pytest.approx([math.exp(-0.05)])  # the default λ 5
 
 
 @covers("joint_deviation")

@@ -28,7 +28,7 @@ def mirrored_pair_config(depth: bool = False):
     base = load_preset("flat-blind").model_dump(mode="json")
     over = {"randomization": {"enabled": False}, "sensors": {"noise": {"enabled": False}, "depth": {"enabled": depth}},
             "terrain": {"proportions": {"pyramid_stairs": 0, "inverted_stairs": 0, "boxes": 0, "plane": 1, "gaps": 0},
-                        "cols": 1, "max_boxes": 1}, "env": {"curriculum": False}}
+                        "cols": 1, "max_boxes": 1}, "env": {"curriculum": False}, "learner": {"use_depth": depth}}
     for key, value in over.items():
         base[key] = {**base[key], **value}
     return config_from_dict(base, "mirror test")

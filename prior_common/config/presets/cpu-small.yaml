@@ -28,13 +28,11 @@ rewards:
   terms:
     track_lin_vel_xy: {weight: 2.0, params: {sigma: 0.25}}
     track_ang_vel_z: {weight: 1.0, params: {sigma: 0.25}}
-    gait_pos: {weight: 1.0}
+    gait_pos: {weight: 1.0, params: {lambda: 2.0}}
     gait_contact: {weight: 0.5}
     gait_delta: {weight: 0.2}
     gait_ankle: {weight: 0.2}
     gait_vel: {weight: 0.2}
-gait:
-  reward_lambdas: {pos: 2.0}
 learner:
   actor_hidden_dims: [256, 128, 128]
   critic_hidden_dims: [256, 128, 128]

@@ -7,6 +7,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+from prior_common.config import PriorConfig, config_from_dict
 from prior_common.robot import constants as C
 
 from services.learner.serving.checkpoint import actor_from_checkpoint, find_checkpoint, load_checkpoint
@@ -54,13 +55,11 @@ def load_policy(name_or_path: str | None = None, device: str = "cpu") -> LoadedP
     actor, _, _ = actor_from_checkpoint(ckpt)
     actor.to(device)
     config = json.loads(ckpt.get("config") or "{}")
-    depth = config.get("sensors", {}).get("depth", {})
-    env = config.get("env", {})
+    cfg = config_from_dict(config, f"the config of {path.name}") if config else PriorConfig()  # through the schema
     return LoadedPolicy(
         name=str(name_or_path or DEFAULT_POLICY), iteration=int(ckpt["iteration"]), preset=config.get("name", "?"),
-        actor=actor, config=config, depth_range=(float(depth.get("near", 0.0)), float(depth.get("far", 3.0))),
-        action_scale=float(config.get("robot", {}).get("action_scale", 0.25)),
-        control_dt=float(env.get("physics_dt", 0.005)) * int(env.get("decimation", 4)),
+        actor=actor, config=config, depth_range=(cfg.sensors.depth.near, cfg.sensors.depth.far),
+        action_scale=cfg.robot.action_scale, control_dt=cfg.env.control_dt,
         joint_names=list(C.LEG_JOINT_NAMES), default_joint_pos=list(C.DEFAULT_JOINT_POS[: C.NUM_ACTIONS]),
-        symmetric_inference=bool(config.get("learner", {}).get("symmetric_inference", False)),
+        symmetric_inference=cfg.learner.symmetric_inference,
     )
