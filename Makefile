@@ -21,7 +21,7 @@ up: venv
 	$(BIN)/prior up $(ARGS)
 
 test: venv
-	bash scripts/test.sh
+	bash scripts/test.sh $(ARGS)
 
 bench: venv
 	$(BIN)/prior bench sim --envs 64 --seconds 5 --json

@@ -21,7 +21,7 @@ COMMAND_MODULES = (
     "prior_cli.bench",  # bench sim | e2e | learner | viewer
     "services.sim_server.cli",  # sim-server
     "prior_common.protocol.router",  # router
-    "services.learner.cli",  # learner | export | policy-server
+    "services.learner.cli",  # learner | export
     "services.learner.evaluation.cli",  # eval | curves | ablate | study
     "services.viewer.cli",  # viewer
     "prior_cli.train",  # train (in-process)

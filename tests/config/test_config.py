@@ -45,9 +45,8 @@ def test_paper_and_cpu_small_presets():
 
 @pytest.mark.parametrize("preset, off", [("no-ref-gait", GAIT_TERMS), ("no-landing-reward", LANDING_TERMS)])
 def test_ablation_presets_switch_off_only_their_terms(preset, off):
-    """BUG (prior_common/config/presets.py): a preset's `rewards.terms` replaces the whole default
-    dict instead of overriding it, so these ablations keep only the listed terms (all at weight 0):
-    no reward at all. Merge the terms over default_reward_terms() before validating."""
+    """A preset's `rewards.terms` override the default terms one by one (schema.RewardsConfig), so an
+    ablation that zeroes its terms keeps every other term as it was."""
     if preset not in preset_names():
         pytest.skip(f"no {preset} preset")
     on = lambda c: {k for k, t in c.rewards.terms.items() if t.weight != 0}  # noqa: E731

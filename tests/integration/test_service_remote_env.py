@@ -14,6 +14,8 @@ from services.learner.envs.remote_env import RemoteVecEnv
 from services.learner.envs.local_env import LocalVecEnv
 from tests.sim_server.processes import LoopbackRouter, ServerProcess, SimClient, live_ids, wait_until
 
+pytestmark = pytest.mark.slow  # real sim-server processes: `-m "not slow"` skips them
+
 STEP_TIMEOUT_S = 10.0
 
 

@@ -5,8 +5,12 @@ import signal
 import subprocess
 import sys
 
+import pytest
+
 from prior_common.protocol.session import open_session
 from tests.sim_server.processes import REPO, die_with_parent, free_endpoint, wait_until
+
+pytestmark = pytest.mark.slow  # real sim-server processes: `-m "not slow"` skips them
 
 
 def test_standalone_router_relays_between_clients_and_stops_cleanly():

@@ -10,6 +10,8 @@ from services.learner.envs.remote_env import RemoteVecEnv
 from services.learner.runner import LearnerRunner
 from tests.sim_server.processes import LoopbackRouter, ServerProcess, live_ids, start_servers, wait_until
 
+pytestmark = pytest.mark.slow  # real processes or a learning curve: `-m "not slow"` skips them
+
 SERVER_EXTRA = ("--set", "sensors.depth.enabled=false")  # depth is not the point here
 
 

@@ -8,12 +8,15 @@ import subprocess
 import sys
 import time
 
+import pytest
 import zenoh
 
 from prior_common.protocol import keys
 from prior_common.protocol.codec import unpack
 from prior_common.protocol.session import open_session
 from tests.sim_server.processes import REPO, free_endpoint
+
+pytestmark = pytest.mark.slow  # real processes or a learning curve: `-m "not slow"` skips them
 
 UP = [sys.executable, "-m", "prior_cli", "up", "--workers", "2", "--envs", "4", "--no-viewer", "--preset",
       "cpu-small", "--set", "sensors.depth.enabled=false", "--set", "learner.use_depth=false"]

@@ -9,12 +9,15 @@ The test asserts half the smallest rise.
 """
 
 import numpy as np
+import pytest
 
 from prior_common.config import load_preset
 from prior_common.env import LocomotionEnv
 from services.learner.runner import LearnerRunner
 from services.learner.envs.local_env import LocalVecEnv
 from tests.learner.helpers import small_config
+
+pytestmark = pytest.mark.slow  # real processes or a learning curve: `-m "not slow"` skips them
 
 REWARD_RISE = 0.006
 ITERATIONS = 40

@@ -1,8 +1,8 @@
 # The perceptive PRIOR setting sized for a 2-core CPU: depth + estimator on the terrain
 # curriculum, fewer envs and smaller networks.
 #
-# Tuned for learning from scratch on a small budget, against the standing-still optimum
-# (shared/NOTES.md): reference-gait tracking and contact agreement weigh more than in the
+# Tuned for learning from scratch on a small budget, against the standing-still optimum (a policy
+# that stands earns the stability terms and loses only the tracking): reference-gait tracking and contact agreement weigh more than in the
 # paper's mix, so stepping pays from the first iterations; milder initial-state and CoM
 # randomisation so early episodes last long enough to learn from. The first flat-blind run
 # (iteration 875) settled into a splayed-leg shuffle (hip roll 0.8 rad, knee straight) where
