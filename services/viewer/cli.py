@@ -3,7 +3,7 @@
     prior viewer --connect tcp/127.0.0.1:7447 --port 8080 [--zenoh-config FILE]
     prior viewer [--play [NAME]]     # nothing running: plays a shipped policy (default flat-blind) locally
 
-In-process:   app = start_viewer(connect="tcp/...", port=8080)   ...   app.stop()
+In-process:   app = start_viewer(connect="tcp/...", options=ViewerOptions(port=8080))   ...   app.stop()
 Subprocess:   proc = spawn_viewer("tcp/...", port=8080)          ...   proc.terminate()
 
 Nothing heavy (viser, mujoco, zenoh) is imported until a handler runs, so `prior --help` stays fast.
@@ -12,6 +12,7 @@ Nothing heavy (viser, mujoco, zenoh) is imported until a handler runs, so `prior
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import signal
 import subprocess
@@ -24,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     import zenoh
 
-    from services.viewer.app import ViewerApp
+    from services.viewer.app import ViewerApp, ViewerOptions
 
 DEFAULT_PORT = 8080
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -116,19 +117,21 @@ def cmd_viewer(args: argparse.Namespace) -> int:
             os.nice(args.nice)
         except OSError:
             pass
-    return run_viewer(connect=args.connect, port=args.port, host=args.host, zenoh_config=args.zenoh_config,
-                      max_fps=args.max_fps, idle_unsubscribe=not args.always_subscribe, shadows=args.shadows,
-                      nice=0 if args.nice > 0 else args.nice)
+    from services.viewer.app import ViewerOptions
+
+    options = ViewerOptions(port=args.port, host=args.host, max_fps=args.max_fps,
+                            idle_unsubscribe=not args.always_subscribe, shadows=args.shadows,
+                            nice=0 if args.nice > 0 else args.nice)
+    return run_viewer(connect=args.connect, zenoh_config=args.zenoh_config, options=options)
 
 
 def start_viewer(session: zenoh.Session | None = None, *, connect: str | Sequence[str] | None = None,
-                 port: int = DEFAULT_PORT, host: str = "0.0.0.0", zenoh_config: str | None = None,
-                 **app_kwargs: Any) -> ViewerApp:
+                 zenoh_config: str | None = None, options: ViewerOptions | None = None) -> ViewerApp:
     """Start the viewer in this process (non-blocking) and return it; stop it with app.stop().
 
     With `session` (an open zenoh session of the caller, e.g. the learner's) the viewer shares it and
     leaves it open on stop; otherwise it opens a client session to `connect` and closes it on stop."""
-    from services.viewer.app import ViewerApp
+    from services.viewer.app import ViewerApp, ViewerOptions
 
     own = session is None
     if own:
@@ -136,21 +139,21 @@ def start_viewer(session: zenoh.Session | None = None, *, connect: str | Sequenc
 
         session = open_session("client", connect=connect, config_file=zenoh_config)
     try:
-        return ViewerApp(session, port=port, host=host, close_session=own, **app_kwargs).start()
+        return ViewerApp(session, dataclasses.replace(options or ViewerOptions(), close_session=own)).start()
     except BaseException:
         if own:
             session.close()
         raise
 
 
-def run_viewer(*, connect: str | Sequence[str] | None = None, port: int = DEFAULT_PORT, host: str = "0.0.0.0",
-               zenoh_config: str | None = None, stop: threading.Event | None = None, **app_kwargs: Any) -> int:
+def run_viewer(*, connect: str | Sequence[str] | None = None, zenoh_config: str | None = None,
+               options: ViewerOptions | None = None, stop: threading.Event | None = None) -> int:
     """Run the viewer until Ctrl-C, SIGTERM or `stop` is set."""
     stop = stop or threading.Event()
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    app = start_viewer(connect=connect, port=port, host=host, zenoh_config=zenoh_config, **app_kwargs)
-    print(f"[viewer] http://{'localhost' if host in ('0.0.0.0', '') else host}:{app.port}/ "
+    app = start_viewer(connect=connect, zenoh_config=zenoh_config, options=options)
+    print(f"[viewer] http://{'localhost' if app.host in ('0.0.0.0', '') else app.host}:{app.port}/ "
           f"(zenoh {connect or os.environ.get('PRIOR_ZENOH_CONNECT') or 'default endpoint'})", flush=True)
     try:
         while not stop.wait(0.5):

@@ -7,6 +7,7 @@
   cylinders; a capsule is a cylinder and two spheres); `RobotPoser` runs mj_kinematics on a local
   MjData per watched env from the streamed qpos and returns every geom's world pose and the
   depth camera's pose.
+- Colours: terrain tiles by type and level; colour maps for the depth image and terrain heights.
 """
 
 from __future__ import annotations
@@ -311,6 +312,27 @@ def tile_color(kind: str, level: int, rows: int) -> tuple[int, int, int]:
     easy, hard = KIND_COLORS.get(kind, DEFAULT_KIND_COLOR)
     t = level / max(rows - 1, 1)
     return tuple(int(round(a + (b - a) * t)) for a, b in zip(easy, hard))  # type: ignore[return-value]
+
+
+def colormap(name: str) -> np.ndarray:
+    """A matplotlib colour map as a (256, 3) uint8 lookup table (a grey ramp without matplotlib)."""
+    try:
+        import matplotlib
+
+        cmap = matplotlib.colormaps[name]
+        return (np.asarray(cmap(np.linspace(0, 1, 256)))[:, :3] * 255).astype(np.uint8)
+    except Exception:  # noqa: BLE001 - a grey ramp when matplotlib is missing
+        ramp = np.linspace(0, 255, 256).astype(np.uint8)
+        return np.stack([ramp] * 3, axis=1)
+
+
+def height_colour_index(height: np.ndarray, reference: np.ndarray, min_span: float = 0.4) -> np.ndarray:
+    """Terrain heights → [0, 1] for a colour map: the reference's median at 0.5 (flat ground is mid
+    colour), a span of at least `min_span` metres."""
+    ref = np.asarray(reference, np.float64)
+    mid = float(np.median(ref))
+    span = max(float(np.ptp(ref)), min_span)
+    return np.clip(0.5 + (np.asarray(height, np.float64) - mid) / span, 0.0, 1.0)
 
 
 def _quads(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -5,9 +5,9 @@ block the Zenoh threads, however slow the viewer's renderer or its browsers are:
 was not rendered before the next one arrived is simply replaced (dropped). Decoding happens on
 the viewer thread. Info queries (`prior/sim/<id>/info`) run on a worker thread.
 
-Membership: liveliness tokens `prior/sim/<id>` (with history), plus any server that streams
-episodes. A liveliness DELETE followed by a PUT (a restart), a step counter that goes back, or
-frames from a server whose info is missing schedule a fresh info query.
+Membership: liveliness tokens `prior/sim/<id>` (prior_common/protocol/membership.py), plus any
+server that streams episodes. A liveliness DELETE followed by a PUT (a restart), a step counter
+that goes back, or frames from a server whose info is missing schedule a fresh info query.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ import zenoh
 
 from prior_common.protocol import keys
 from prior_common.protocol.codec import ProtocolError, decode_arrays, pack, unpack
+from prior_common.protocol.membership import LiveServers
 from prior_common.protocol.messages import DepthRange, InfoReply, InfoRequest
 
 INFO_TIMEOUT_S = 5.0
@@ -84,8 +85,6 @@ class StreamHub:
         self.session = session
         self.info_timeout_s = info_timeout_s
         self._lock = threading.Lock()
-        self._alive: dict[str, float] = {}  # server id -> when its token appeared
-        self._gone: dict[str, float] = {}  # server id -> when its token went
         self._membership_seq = 0
         self._frames: dict[str, Latest] = {}
         self._estimates: dict[str, Latest] = {}
@@ -103,29 +102,21 @@ class StreamHub:
         self._subs: list[Any] = []
         self._worker = threading.Thread(target=self._info_worker, name="viewer-info", daemon=True)
         self._worker.start()
-        self._subs.append(session.liveliness().declare_subscriber(keys.SIM_LIVELINESS_ALL, self._on_liveliness,
-                                                                  history=True))
+        self.live = LiveServers(session, on_change=self._on_liveliness)
         self._subs.append(session.declare_subscriber(keys.LEARNER_STATUS, self._on_status))
         self._subs.append(session.declare_subscriber(keys.LEARNER_ESTIMATES_ALL, self._on_estimates))
 
     # ---- zenoh callbacks (store and return) -------------------------------------------------
 
-    def _on_liveliness(self, sample: zenoh.Sample) -> None:
-        server_id = keys.server_id_from_key(str(sample.key_expr))
-        if server_id is None:
-            return
+    def _on_liveliness(self, server_id: str, alive: bool) -> None:
         with self._lock:
-            if sample.kind == zenoh.SampleKind.PUT:
-                self._alive[server_id] = time.monotonic()
-                self._gone.pop(server_id, None)
+            if alive:
                 self._info_wanted.add(server_id)
                 self._info_last_try.pop(server_id, None)
             else:
-                self._alive.pop(server_id, None)
-                self._gone[server_id] = time.monotonic()
                 self._last_step.pop(server_id, None)
             self._membership_seq += 1
-        if sample.kind == zenoh.SampleKind.PUT:
+        if alive:
             self._queue.put(server_id)
 
     def _on_episode(self, sample: zenoh.Sample) -> None:
@@ -175,25 +166,24 @@ class StreamHub:
         """(membership counter, known server ids sorted, the alive ones). A server whose token is
         gone and that sent no frame for `forget_after_s` is forgotten."""
         now = time.monotonic()
+        alive = self.live.ids()
         with self._lock:
-            stale = [s for s, f in self._frames.items() if s not in self._alive and now - f.received > forget_after_s]
+            stale = [s for s, f in self._frames.items() if s not in alive and now - f.received > forget_after_s]
             for sid in stale:
                 self._frames.pop(sid, None)
                 self._estimates.pop(sid, None)
                 self._infos.pop(sid, None)
                 self._membership_seq += 1
-            for sid in [s for s, i in self._infos.items() if s not in self._alive and s not in self._frames
+            for sid in [s for s, i in self._infos.items() if s not in alive and s not in self._frames
                         and now - i.fetched > forget_after_s]:
                 self._infos.pop(sid, None)
                 self._membership_seq += 1
-            known = set(self._alive) | set(self._frames) | set(self._infos)
-            return self._membership_seq, sorted(known), set(self._alive)
+            known = alive | set(self._frames) | set(self._infos)
+            return self._membership_seq, sorted(known), alive
 
     def gone_since(self, server_id: str) -> float | None:
         """Seconds since the server's token went (None while alive or never seen)."""
-        with self._lock:
-            t = self._gone.get(server_id)
-        return None if t is None else time.monotonic() - t
+        return self.live.gone_since(server_id)
 
     def frame(self, server_id: str) -> Latest | None:
         with self._lock:
@@ -302,6 +292,7 @@ class StreamHub:
         self._closed.set()
         self._queue.put(None)
         self.set_watching(False)
+        self.live.close()
         for sub in self._subs:
             try:
                 sub.undeclare()

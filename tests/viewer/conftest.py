@@ -24,6 +24,7 @@ from prior_common.protocol import keys
 from prior_common.protocol.codec import pack, unpack
 from prior_common.protocol.messages import InfoReply, ResetRequest, StepRequest
 from prior_common.protocol.session import open_session
+from tests.sim_server.processes import LoopbackRouter
 
 CHROMIUM = os.environ.get("PRIOR_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"]
@@ -124,10 +125,9 @@ def chromium():
 
 @pytest.fixture(scope="module")
 def router():
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    session = open_session("router", listen=endpoint)
-    yield endpoint
-    session.close()
+    loopback = LoopbackRouter()
+    yield loopback.endpoint
+    loopback.close()
 
 
 @pytest.fixture(scope="module")

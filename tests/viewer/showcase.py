@@ -13,7 +13,7 @@ from prior_common.protocol.codec import pack, unpack, decode_arrays
 from prior_common.protocol.session import open_session
 from tests.viewer.conftest import Stepper, free_port, CHROMIUM_ARGS
 from tests.sim_server.processes import ServerProcess
-from services.viewer.app import ViewerApp
+from services.viewer.app import ViewerApp, ViewerOptions
 from playwright.sync_api import sync_playwright
 
 
@@ -26,7 +26,8 @@ def main() -> None:
     stepper = Stepper(client, "sim-0", rate_hz=30).start()
     latest = {}
     client.declare_subscriber(keys.episodes("sim-0"), lambda s: latest.__setitem__("f", s.payload.to_bytes()))
-    app = ViewerApp(open_session("client", connect=ep), port=int(os.environ.get("PORT", free_port())), close_session=True).start()
+    app = ViewerApp(open_session("client", connect=ep),
+                    ViewerOptions(port=int(os.environ.get("PORT", free_port())), close_session=True)).start()
     rng = np.random.default_rng(0)
     def publish(it):
         client.put(keys.LEARNER_STATUS, pack({"type": "learner_status", "iteration": it, "steps_per_s": 6400 + 50 * rng.standard_normal(),
@@ -43,7 +44,7 @@ def main() -> None:
         b = p.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_ARGS)
         page = b.new_page(viewport={"width": 1600, "height": 1000})
         page.goto(app.url)
-        if os.environ.get("CAMERA"): app.g_camera.value = os.environ["CAMERA"]
+        if os.environ.get("CAMERA"): app.panels.camera.value = os.environ["CAMERA"]
         t0 = time.time(); it = 0
         while time.time() - t0 < float(os.environ.get("WATCH_S", 25)):
             it += 1; publish(it); time.sleep(0.5)

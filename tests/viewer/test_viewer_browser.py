@@ -7,7 +7,6 @@ comes last. Each stays well under a minute on a 2-core machine.
 
 from __future__ import annotations
 
-import importlib.util
 import time
 
 import numpy as np
@@ -15,36 +14,31 @@ import pytest
 
 from prior_common.protocol import keys
 from prior_common.protocol.codec import pack
-from services.viewer.app import ViewerApp
+from services.viewer.app import ViewerApp, ViewerOptions
+from tests.sim_server.processes import ServerProcess
 
 from .conftest import VIEWPORT, Stepper, canvas_stats, free_port, wait_for
+
+pytestmark = pytest.mark.slow  # real processes (and a browser): `-m "not slow"` skips them
 
 pytestmark = pytest.mark.timeout(120)
 
 SERVER_ID = "viewer-sim"
-HAVE_SIM_SERVER = importlib.util.find_spec("services.sim_server.cli") is not None
 MIN_STD, MIN_COLOURS = 8.0, 40  # a blank (single-colour) canvas has std 0 and 1 colour
 
 
 class Sim:
-    """The sim server under test: `python -m services.sim_server` (2 envs, 1 thread) and a stepper;
-    without services/sim_server, a real LocomotionEnv streamed in-process the same way."""
+    """The sim server under test: `python -m services.sim_server` (the cpu-small settings of
+    tests/sim_server, 2 envs) and a stepper that plays the learner, so it streams."""
 
     def __init__(self, endpoint: str, session):
         self.endpoint, self.session = endpoint, session
-        self.proc = self.streamer = self.stepper = None
+        self.proc = self.stepper = None
 
     def start(self) -> Sim:
-        if HAVE_SIM_SERVER:
-            from tests.sim_server.processes import ServerProcess
-
-            self.proc = ServerProcess(self.endpoint, SERVER_ID, "--envs", "2", "--threads", "1")
-            if self.stepper is None:
-                self.stepper = Stepper(self.session, SERVER_ID).start()
-        else:
-            from .viewer_env_stream import EnvStreamer
-
-            self.streamer = EnvStreamer(self.endpoint, SERVER_ID, num_envs=2).start()
+        self.proc = ServerProcess(self.endpoint, SERVER_ID, "--envs", "2")
+        if self.stepper is None:
+            self.stepper = Stepper(self.session, SERVER_ID).start()
         return self
 
     def stop(self) -> None:
@@ -56,9 +50,6 @@ class Sim:
             except (OSError, ValueError):
                 pass
             self.proc = None
-        if self.streamer is not None:
-            self.streamer.stop()
-            self.streamer = None
 
     def close(self) -> None:
         self.stop()
@@ -77,8 +68,8 @@ def sim(router, client_session):
 def viewer(router, sim):
     from prior_common.protocol.session import open_session
 
-    app = ViewerApp(open_session("client", connect=router), port=free_port(), host="127.0.0.1", max_fps=15,
-                    close_session=True)
+    app = ViewerApp(open_session("client", connect=router),
+                    ViewerOptions(port=free_port(), host="127.0.0.1", max_fps=15, close_session=True))
     app.start()
     yield app
     app.stop()
@@ -138,12 +129,12 @@ def test_page_shows_terrain_and_robots(chromium, viewer, sim, tmp_path):
         snap = viewer.snapshot()
         assert snap["server_id"] == SERVER_ID and snap["env_ids"] == [0, 1] and snap["decode_errors"] == 0
         # robots are posed: one instance per env and box geom (pelvis, feet, torso), above the ground
-        boxes = viewer._nodes["/robots/boxes"]
-        n_boxes = next(b for b in viewer.robot_batches if b.kind == "box").geom_index.size
+        boxes = viewer.scene.nodes["/robots/boxes"]
+        n_boxes = next(b for b in viewer.scene.robot_batches if b.kind == "box").geom_index.size
         assert boxes.batched_positions.shape == (2 * n_boxes, 3) and np.all(np.isfinite(boxes.batched_positions))
         assert np.all(boxes.batched_positions[:, 2] > -0.2)
         # the panels got the sensors
-        assert viewer.g_depth.image.shape[0] >= 36 and viewer.g_depth.image.std() > 0
+        assert viewer.panels.depth.image.shape[0] >= 36 and viewer.panels.depth.image.std() > 0
         assert "depth" in page.content() and "PRIOR live" in page.content()
         stats = canvas_screenshot(page, viewer, str(tmp_path / "viewer.png"))
         assert stats["std"] > MIN_STD and stats["colours"] > MIN_COLOURS, stats
@@ -165,14 +156,14 @@ def test_learner_status_and_estimates_reach_the_panels(chromium, viewer, sim, cl
         def published_and_shown():
             client_session.put(keys.LEARNER_STATUS, pack({"type": "learner_status", **status}))
             client_session.put(keys.learner_estimates(SERVER_ID), pack(est))
-            return ("12,345" in viewer.g_status_md.content and "pyramid stairs" in viewer.g_status_md.content
-                    and f"{SERVER_ID} (2 envs)" in viewer.g_status_md.content
-                    and "estimator" in viewer.g_scan.label and "+0.40" in viewer.g_vel_md.content)
+            return ("12,345" in viewer.panels.status_md.content and "pyramid stairs" in viewer.panels.status_md.content
+                    and f"{SERVER_ID} (2 envs)" in viewer.panels.status_md.content
+                    and "estimator" in viewer.panels.scan.label and "+0.40" in viewer.panels.vel_md.content)
 
         wait_for(published_and_shown, 30, poll_s=0.5, what="the learner streams in the panels")
         assert viewer.snapshot()["status"]["iteration"] == 42
         # the height-scan image now holds the true scan and m̂ side by side (both coloured, not the blank)
-        img = viewer.g_scan.image
+        img = viewer.panels.scan.image
         right = img[:, img.shape[1] // 2 + 10:]
         assert right.std() > 5
         wait_for(lambda: "12,345" in page.content(), 30, poll_s=0.5, what="the status table in the page")
@@ -203,11 +194,11 @@ def test_picking_an_env_makes_the_server_stream_it(chromium, viewer, sim):
     try:
         wait_for_scene(page, viewer)
         assert viewer.snapshot()["streamed_env"] == 0
-        viewer.g_env.value = "1"  # as the browser's dropdown does
+        viewer.panels.env.value = "1"  # as the browser's dropdown does
         wait_for(lambda: viewer.snapshot()["streamed_env"] == 1, 20, what="the server to stream env 1")
-        wait_for(lambda: "env 1" in viewer.g_depth.label and "**env 1**" in viewer.g_vel_md.content, 20,
+        wait_for(lambda: "env 1" in viewer.panels.depth.label and "**env 1**" in viewer.panels.vel_md.content, 20,
                  what="the panels to show env 1")
-        assert "server streams env" not in viewer.g_vel_md.content
+        assert "server streams env" not in viewer.panels.vel_md.content
         assert viewer.snapshot()["selected_env"] == 1
     finally:
         page.close()
@@ -217,7 +208,7 @@ def test_viewer_survives_a_sim_server_restart(chromium, viewer, sim):
     page = open_page(chromium, viewer)
     try:
         wait_for_scene(page, viewer)
-        viewer.g_env.value = "1"  # picked before the restart (a no-op after the previous test)
+        viewer.panels.env.value = "1"  # picked before the restart (a no-op after the previous test)
         wait_for(lambda: viewer.snapshot()["streamed_env"] == 1, 20, what="the server to stream env 1")
         generation = viewer.snapshot()["info_generation"]
         sim.stop()

@@ -18,6 +18,8 @@ from services.learner.runner import LearnerRunner
 from services.learner.serving.status_publisher import make_publishers
 from tests.sim_server.processes import LoopbackRouter, ServerProcess, live_ids, wait_until
 
+pytestmark = pytest.mark.slow  # real processes (and a browser): `-m "not slow"` skips them
+
 pytestmark = pytest.mark.timeout(120)
 
 SERVER_ID = "est-sim"

@@ -11,6 +11,8 @@ import pytest
 from services.viewer.cli import _router_answers, play_command
 from tests.sim_server.processes import REPO
 
+pytestmark = pytest.mark.slow  # real processes (and a browser): `-m "not slow"` skips them
+
 
 def test_router_answers_only_when_something_listens():
     with socket.socket() as server:

@@ -140,12 +140,13 @@ def test_tile_origin_places_envs_side_by_side(description):
 def test_stream_hub_keeps_the_latest_frame_and_never_blocks_the_publisher(router, client_session):
     viewer_session = open_session("client", connect=router)
     hub = StreamHub(viewer_session)
+    publisher = client_session.declare_publisher(keys.episodes("hub-a"))
     try:
         hub.set_watching(True)
-        time.sleep(0.5)  # let the subscription propagate
+        wait_for(lambda: publisher.matching_status.matching, 10, what="the subscription to reach the publisher")
         t0 = time.monotonic()
         for i in range(200):
-            client_session.put(keys.episodes("hub-a"), pack({"type": "episode_frame", "i": i}))
+            publisher.put(pack({"type": "episode_frame", "i": i}))
         assert time.monotonic() - t0 < 5.0
         wait_for(lambda: hub.frame("hub-a") is not None and hub.frame("hub-a").seq >= 100, 10, what="frames")
         latest = wait_for(lambda: (f := hub.frame("hub-a")) and b"\xa1i\xcc\xc7" in f.payload and f, 10,
@@ -155,6 +156,7 @@ def test_stream_hub_keeps_the_latest_frame_and_never_blocks_the_publisher(router
         hub.set_watching(False)
         assert not hub.watching
     finally:
+        publisher.undeclare()
         hub.close()
         viewer_session.close()
 
@@ -201,11 +203,12 @@ def test_true_yaw_rate_comes_from_every_frame_of_a_sim_faster_than_real_time(rou
     ≤ 30 Hz of wall time, so a sim at 2.4× real time moves 0.08 s between frames (the panel, at 4 Hz,
     sees 0.6 s steps: too far apart to difference)."""
     from prior_common.protocol.messages import EpisodeFrame
-    from services.viewer.app import ViewerApp
+    from services.viewer.app import ViewerApp, ViewerOptions
 
     from .conftest import free_port
 
-    app = ViewerApp(open_session("client", connect=router), port=free_port(), host="127.0.0.1", close_session=True)
+    app = ViewerApp(open_session("client", connect=router),
+                    ViewerOptions(port=free_port(), host="127.0.0.1", close_session=True))
     try:
         nq = z1.build_model().nq
         frame = None
@@ -218,8 +221,8 @@ def test_true_yaw_rate_comes_from_every_frame_of_a_sim_faster_than_real_time(rou
             app._frame = frame
             app._record(frame, time.monotonic())
         app._update_panels(frame)
-        assert app._yaw_rate_ema == pytest.approx(0.5, abs=1e-3)
-        assert "| true | +0.00 | +0.00 | +0.50 |" in app.g_vel_md.content, app.g_vel_md.content
-        assert app.g_depth.label.startswith("depth camera: off")  # the frames carry no depth: say so
+        assert app.panels.yaw.rate == pytest.approx(0.5, abs=1e-3)
+        assert "| true | +0.00 | +0.00 | +0.50 |" in app.panels.vel_md.content, app.panels.vel_md.content
+        assert app.panels.depth.label.startswith("depth camera: off")  # the frames carry no depth: say so
     finally:
         app.stop()

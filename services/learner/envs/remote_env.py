@@ -26,6 +26,7 @@ from tensordict import TensorDict
 
 from prior_common.protocol import keys
 from prior_common.protocol.codec import Limits, ProtocolError, pack, unpack
+from prior_common.protocol.membership import LiveServers
 from prior_common.protocol.messages import (
     NUM_ACTIONS,
     ErrorReply,
@@ -114,10 +115,8 @@ class RemoteVecEnv(ElasticVecEnv):
         self.stats = TransportStats()
         self._spec: dict | None = None  # observation spec every member must share
         self._refused: set[str] = set()  # live servers that are incompatible (not retried until they leave)
-        self._left: set[str] = set()  # liveliness DELETEs since the last look
         self._lock = threading.Lock()
-        self._subscriber = session.liveliness().declare_subscriber(keys.SIM_LIVELINESS_ALL, self._on_liveliness,
-                                                                   history=True)
+        self._live = LiveServers(session, on_change=self._on_liveliness)
         deadline = time.monotonic() + wait_for_servers_s
         while len(self.live_servers()) < min_servers and time.monotonic() < deadline:
             time.sleep(0.1)
@@ -125,26 +124,14 @@ class RemoteVecEnv(ElasticVecEnv):
 
     # ---- membership ------------------------------------------------------------------------
 
-    def _on_liveliness(self, sample: zenoh.Sample) -> None:
-        server_id = keys.server_id_from_key(str(sample.key_expr))
-        if server_id is None:
-            return
-        with self._lock:
-            if sample.kind == zenoh.SampleKind.DELETE:
-                self._left.add(server_id)
+    def _on_liveliness(self, server_id: str, alive: bool) -> None:
+        if not alive:
+            with self._lock:
                 self._refused.discard(server_id)
-            else:
-                self._left.discard(server_id)
 
     def live_servers(self, timeout_s: float = 2.0) -> set[str]:
         """Ids of the servers whose liveliness token is alive now."""
-        live = set()
-        for reply in self.session.liveliness().get(keys.SIM_LIVELINESS_ALL, timeout=timeout_s):
-            if reply.ok is not None:
-                server_id = keys.server_id_from_key(str(reply.ok.key_expr))
-                if server_id is not None:
-                    live.add(server_id)
-        return live
+        return self._live.query(timeout_s)
 
     def sync_membership(self) -> bool:
         """Apply membership changes (call at an iteration boundary). Returns True when the set of
@@ -153,8 +140,8 @@ class RemoteVecEnv(ElasticVecEnv):
         before = [m.server_id for m in self.members]
         dropped = {m.server_id for m in self.members if not m.alive}
         live = self.live_servers()
+        self._live.take_left()  # the sync sees them gone itself
         with self._lock:
-            self._left.clear()
             refused = set(self._refused)
         for m in self.members:
             if m.alive and m.server_id not in live:
@@ -233,8 +220,7 @@ class RemoteVecEnv(ElasticVecEnv):
                     member.server_id, member.num_envs, reason)
 
     def _drop_departed(self) -> None:
-        with self._lock:
-            left, self._left = self._left, set()
+        left = self._live.take_left()
         for m in self.members:
             if m.alive and m.server_id in left:
                 self._drop(m, "its liveliness token was withdrawn")
@@ -378,10 +364,7 @@ class RemoteVecEnv(ElasticVecEnv):
         return stats
 
     def close(self) -> None:
-        try:
-            self._subscriber.undeclare()
-        except Exception:
-            pass
+        self._live.close()
 
 
 def merge_logs(logs: list[tuple[int, dict[str, float]]]) -> dict[str, float]:
