@@ -448,3 +448,103 @@ class EpisodeFrame:
             reward_terms=get_scalar_map(m, "reward_terms"),
             selected=get_int(m, "selected", required=False, default=0),
             extra={k: v for k, v in m.items() if k not in known}, **kwargs)
+
+
+# ----------------------------------------------------------------------------- learner streams
+
+@dataclass
+class ServerShare:
+    """A sim server's part of the learner's env: its id and how many envs it contributes."""
+
+    server_id: str
+    num_envs: int
+
+
+@dataclass
+class LearnerStatus:
+    """``prior/learner/status``, once per iteration (or play report): what a viewer's status panel shows."""
+
+    iteration: int
+    num_envs: int
+    steps_per_s: float
+    mode: str = "train"  # "train" or "play"
+    mean_reward: float = 0.0
+    mean_episode_length: float = 0.0
+    terrain_level: float = 0.0
+    terrain_levels: dict[str, float] = field(default_factory=dict)  # terrain type -> mean level
+    collection_s: float = 0.0
+    update_s: float = 0.0
+    losses: dict[str, float] = field(default_factory=dict)
+    servers: list[ServerShare] = field(default_factory=list)
+
+    def to_wire(self) -> dict:
+        return {"type": "learner_status", "mode": self.mode, "iteration": int(self.iteration),
+                "num_envs": int(self.num_envs), "steps_per_s": float(self.steps_per_s),
+                "mean_reward": float(self.mean_reward), "mean_episode_length": float(self.mean_episode_length),
+                "terrain_level": float(self.terrain_level),
+                "terrain_levels": {k: float(v) for k, v in self.terrain_levels.items()},
+                "collection_s": float(self.collection_s), "update_s": float(self.update_s),
+                "losses": {k: float(v) for k, v in self.losses.items()},
+                "servers": [{"id": s.server_id, "envs": int(s.num_envs)} for s in self.servers]}
+
+    @classmethod
+    def from_wire(cls, m: dict) -> LearnerStatus:
+        expect_type(m, "learner_status")
+        mode = get_field(m, "mode", str, required=False, default="train")
+        if mode not in ("train", "play"):
+            raise ProtocolError(f"must be 'train' or 'play', got {mode!r}", field="mode", code="invalid")
+        servers = []
+        for i, s in enumerate(get_field(m, "servers", list, required=False, default=[])):
+            if not isinstance(s, dict):
+                raise ProtocolError("must be a map", field=f"servers[{i}]", code="type")
+            servers.append(ServerShare(get_field(s, "id", str, prefix=f"servers[{i}]."),
+                                       get_int(s, "envs", prefix=f"servers[{i}].")))
+
+        def number(name: str) -> float:
+            return float(get_field(m, name, (int, float), required=False, default=0.0))
+
+        return cls(iteration=get_int(m, "iteration"), num_envs=get_int(m, "num_envs"),
+                   steps_per_s=number("steps_per_s"), mode=mode, mean_reward=number("mean_reward"),
+                   mean_episode_length=number("mean_episode_length"), terrain_level=number("terrain_level"),
+                   terrain_levels=get_scalar_map(m, "terrain_levels"), collection_s=number("collection_s"),
+                   update_s=number("update_s"), losses=get_scalar_map(m, "losses"), servers=servers)
+
+
+@dataclass
+class LearnerEstimates:
+    """``prior/learner/estimates/<server_id>``: the estimator's outputs for the envs a server streams
+    (server-side env ids): m̂ (n, 17, 11) in the height scan's units, v̂ (n, 3) m/s, base frame."""
+
+    server_id: str
+    env_ids: np.ndarray  # (n,) int32
+    height_scan_hat: np.ndarray | None = None  # (n, rows, cols) float32; None without height estimation
+    base_lin_vel_hat: np.ndarray | None = None  # (n, 3) float32
+
+    def to_wire(self) -> dict:
+        m: dict[str, Any] = {"type": "learner_estimates", "server_id": self.server_id,
+                             "env_ids": encode_array(np.asarray(self.env_ids, np.int32))}
+        if self.height_scan_hat is not None:
+            m["height_scan_hat"] = encode_array(np.asarray(self.height_scan_hat, np.float32))
+        if self.base_lin_vel_hat is not None:
+            m["base_lin_vel_hat"] = encode_array(np.asarray(self.base_lin_vel_hat, np.float32))
+        return m
+
+    @classmethod
+    def from_wire(cls, m: dict, *, limits: Limits = DEFAULT_LIMITS) -> LearnerEstimates:
+        expect_type(m, "learner_estimates")
+        env_ids = decode_array(m.get("env_ids"), "env_ids", dtype=("int32", "int64"), shape=(None,), limits=limits)
+        n = env_ids.shape[0]
+        out = cls(get_field(m, "server_id", str), env_ids)
+        if m.get("height_scan_hat") is not None:
+            out.height_scan_hat = decode_array(m["height_scan_hat"], "height_scan_hat", dtype="float32",
+                                               shape=(n, None, None), limits=limits)
+        if m.get("base_lin_vel_hat") is not None:
+            out.base_lin_vel_hat = decode_array(m["base_lin_vel_hat"], "base_lin_vel_hat", dtype="float32",
+                                                shape=(n, 3), limits=limits)
+        return out
+
+    def row(self, env: int, name: str) -> np.ndarray | None:
+        """`name`'s row for server-side env `env`, or None when it is not among env_ids or absent."""
+        value = getattr(self, name)
+        ids = [int(i) for i in np.asarray(self.env_ids).reshape(-1)]
+        return None if value is None or env not in ids else np.asarray(value)[ids.index(env)]

@@ -25,8 +25,8 @@ from dataclasses import dataclass
 import viser
 import zenoh
 
-from prior_common.protocol.codec import ProtocolError, decode_arrays, unpack
-from prior_common.protocol.messages import EpisodeFrame
+from prior_common.protocol.codec import ProtocolError, unpack
+from prior_common.protocol.messages import EpisodeFrame, LearnerStatus
 
 from .camera import DepthFrustum, FollowCamera
 from .panels import NO_SERVER, Estimates, Panels, status_markdown
@@ -100,7 +100,7 @@ class ViewerApp:
         self._frame: EpisodeFrame | None = None
         self._membership_seq = -1
         self._status_seq = 0
-        self._status: dict = {}
+        self._status: LearnerStatus | None = None
         self._last_panel = 0.0
         self._last_plot = 0.0
         self._last_status_panel = 0.0
@@ -190,7 +190,7 @@ class ViewerApp:
                 "robots": self.scene.robot_count, "paused": self.paused, "clients": len(self.server.get_clients()),
                 "watching": self.hub.watching,
                 "terrain_tiles": sum(n.startswith("/terrain/tiles/") for n in nodes),
-                "selected_env": self._current_env(), "status": dict(self._status),
+                "selected_env": self._current_env(), "status": self._status.to_wire() if self._status else {},
                 "streamed_env": int(self._frame.selected) if self._frame is not None else None,
                 "servers": self.hub.servers()[1], "errors": dict(self.hub.errors),
             }
@@ -348,14 +348,12 @@ class ViewerApp:
         if latest is not None and latest.seq != self._status_seq:
             self._status_seq = latest.seq
             try:
-                status = decode_arrays(unpack(latest.payload))
+                status = LearnerStatus.from_wire(unpack(latest.payload))
             except (ProtocolError, ValueError, TypeError):
-                status = {}
-            if status:
+                status = None  # a malformed message: the panel keeps the last good status
+            if status is not None:
                 self._status = status
-                it = status.get("iteration")
-                if isinstance(it, (int, float)) and isinstance(status.get("mean_reward"), (int, float)):
-                    self.plots.add_iteration(it, status["mean_reward"])
+                self.plots.add_iteration(status.iteration, status.mean_reward)
         if not clients or t - self._last_status_panel < 0.5:
             return
         self._last_status_panel = t

@@ -9,8 +9,8 @@ from typing import Any
 import numpy as np
 import viser
 
-from prior_common.protocol.codec import ProtocolError, decode_arrays, depth_from_mm, unpack
-from prior_common.protocol.messages import EpisodeFrame
+from prior_common.protocol.codec import ProtocolError, depth_from_mm, unpack
+from prior_common.protocol.messages import EpisodeFrame, LearnerEstimates, LearnerStatus
 
 from . import geometry as G
 from .camera import CAMERA_MODES, DepthFrustum
@@ -27,35 +27,27 @@ class Estimates:
     def __init__(self, hub: StreamHub):
         self.hub = hub
         self._seq = 0
-        self._decoded: dict | None = None
+        self._decoded: LearnerEstimates | None = None
 
-    def _latest(self, server_id: str | None) -> dict | None:
+    def _latest(self, server_id: str | None) -> LearnerEstimates | None:
         if server_id is None:
             return None
         latest = self.hub.estimates(server_id)
         if latest is not None and latest.seq != self._seq:
             self._seq = latest.seq
             try:
-                self._decoded = decode_arrays(unpack(latest.payload))
+                self._decoded = LearnerEstimates.from_wire(unpack(latest.payload))
             except (ProtocolError, ValueError, TypeError):
                 self._decoded = None
         return self._decoded
 
     def row(self, server_id: str | None, env: int | None, key: str) -> np.ndarray | None:
         est = self._latest(server_id)
-        if est is None or env is None or key not in est or "env_ids" not in est:
-            return None
-        ids = [int(i) for i in np.asarray(est["env_ids"]).reshape(-1)]
-        if env not in ids:
-            return None
-        return np.asarray(est[key])[ids.index(env)]
+        return None if est is None or env is None else est.row(env, key)
 
     def velocity(self, server_id: str | None, env: int | None) -> np.ndarray | None:
-        for key in ("base_lin_vel_hat", "lin_vel_hat", "velocity_hat"):
-            row = self.row(server_id, env, key)
-            if row is not None:
-                return np.asarray(row, float).reshape(-1)
-        return None
+        row = self.row(server_id, env, "base_lin_vel_hat")
+        return None if row is None else np.asarray(row, float).reshape(-1)
 
 
 class YawRate:
@@ -110,40 +102,20 @@ def scan_image(scan: np.ndarray, hat: np.ndarray | None, shape: tuple[int, int],
     return np.concatenate([tiles[0], gap, tiles[1]], axis=1)
 
 
-def status_markdown(s: dict, alive: set[str]) -> str:
+def status_markdown(s: LearnerStatus | None, alive: set[str]) -> str:
     """The training status table from the learner's status message (`s`) and the live servers."""
-    if not s:
+    if s is None:
         return f"no learner status yet · sim servers alive: {len(alive)} ({', '.join(sorted(alive)) or '–'})"
-
-    def num(key, fmt):
-        v = s.get(key)
-        return fmt.format(v) if isinstance(v, (int, float)) else "–"
-
-    levels = s.get("terrain_levels") or s.get("terrain_level_per_type") or {}
-    if not levels and isinstance(s.get("env_log"), dict):
-        levels = {k.split("/", 2)[2]: v for k, v in s["env_log"].items() if k.startswith("terrain/level/")}
-    servers = s.get("servers")
-    if isinstance(servers, dict):  # {id: num_envs} or {id: {...}}
-        servers = [{"server_id": k, **(v if isinstance(v, dict) else {"num_envs": v})} for k, v in servers.items()]
-
-    def server_txt(x) -> str:
-        if not isinstance(x, dict):
-            return str(x)
-        n = x.get("num_envs", x.get("envs"))
-        return f"{x.get('server_id', x.get('id', '?'))}" + (f" ({n} envs)" if isinstance(n, int) else "")
-
-    servers_txt = ", ".join(server_txt(x) for x in servers) if isinstance(servers, list) else "–"
+    servers_txt = ", ".join(f"{x.server_id} ({x.num_envs} envs)" for x in s.servers) or "–"
     lines = ["| | |", "|---|---|",
-             f"| iteration | {num('iteration', '{:.0f}')}"
-             f"{' (playing, not training)' if s.get('mode') == 'play' else ''} |",
-             f"| steps/s | {num('steps_per_s', '{:,.0f}')} |",
-             f"| mean reward | {num('mean_reward', '{:.3f}')} |",
-             f"| mean episode length | {num('mean_episode_length', '{:.1f}')} |",
-             f"| envs | {num('num_envs', '{:d}')} |",
-             f"| terrain level (mean) | {num('terrain_level', '{:.2f}')} |"]
-    for kind, level in sorted(levels.items()):
-        if isinstance(level, (int, float)):
-            lines.append(f"| level · {kind.replace('_', ' ')} | {level:.2f} |")
+             f"| iteration | {s.iteration}{' (playing, not training)' if s.mode == 'play' else ''} |",
+             f"| steps/s | {s.steps_per_s:,.0f} |",
+             f"| mean reward | {s.mean_reward:.3f} |",
+             f"| mean episode length | {s.mean_episode_length:.1f} |",
+             f"| envs | {s.num_envs} |",
+             f"| terrain level (mean) | {s.terrain_level:.2f} |"]
+    for kind, level in sorted(s.terrain_levels.items()):
+        lines.append(f"| level · {kind.replace('_', ' ')} | {level:.2f} |")
     lines.append(f"| servers (learner) | {servers_txt} |")
     lines.append(f"| servers (alive) | {', '.join(sorted(alive)) or '–'} |")
     return "\n".join(lines)

@@ -148,3 +148,28 @@ def test_episode_frame_round_trip():
     with pytest.raises(ProtocolError) as e:
         EpisodeFrame.from_wire(wire(bad))
     assert e.value.field == "tile.shape"
+
+
+def test_learner_status_and_estimates_round_trip_and_refuse_bad_fields():
+    from prior_common.protocol.messages import LearnerEstimates, LearnerStatus, ServerShare
+
+    status = LearnerStatus(iteration=3, num_envs=8, steps_per_s=1234.5, mean_reward=1.5, terrain_level=0.5,
+                           terrain_levels={"boxes": 1.0}, losses={"kl": 0.01}, servers=[ServerShare("a", 8)])
+    assert LearnerStatus.from_wire(unpack(pack(status.to_wire()))) == status
+    for bad, field_name in (({"mode": "dance"}, "mode"), ({"servers": [{"id": 3, "envs": 1}]}, "servers[0].id"),
+                            ({"iteration": -1}, "iteration"), ({"terrain_levels": {"boxes": "high"}}, "terrain_levels.boxes")):
+        with pytest.raises(ProtocolError) as err:
+            LearnerStatus.from_wire(unpack(pack({**status.to_wire(), **bad})))
+        assert err.value.field == field_name
+    est = LearnerEstimates("a", np.array([0, 2], np.int32), height_scan_hat=np.zeros((2, 17, 11), np.float32),
+                           base_lin_vel_hat=np.ones((2, 3), np.float32))
+    again = LearnerEstimates.from_wire(unpack(pack(est.to_wire())))
+    np.testing.assert_array_equal(again.row(2, "base_lin_vel_hat"), [1, 1, 1])
+    assert again.row(1, "base_lin_vel_hat") is None and again.height_scan_hat.shape == (2, 17, 11)
+    wrong = est.to_wire()
+    wrong["base_lin_vel_hat"] = LearnerEstimates("a", np.array([0], np.int32),
+                                                            base_lin_vel_hat=np.ones((1, 3), np.float32)
+                                                            ).to_wire()["base_lin_vel_hat"]
+    with pytest.raises(ProtocolError) as err:  # one row for two envs
+        LearnerEstimates.from_wire(unpack(pack(wrong)))
+    assert err.value.field.startswith("base_lin_vel_hat")

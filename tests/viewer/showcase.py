@@ -10,6 +10,7 @@ import time
 import numpy as np
 from prior_common.protocol import keys
 from prior_common.protocol.codec import pack, unpack, decode_arrays
+from prior_common.protocol.messages import LearnerEstimates, LearnerStatus, ServerShare
 from prior_common.protocol.session import open_session
 from tests.viewer.conftest import Stepper, free_port, CHROMIUM_ARGS
 from tests.sim_server.processes import ServerProcess
@@ -30,16 +31,17 @@ def main() -> None:
                     ViewerOptions(port=int(os.environ.get("PORT", free_port())), close_session=True)).start()
     rng = np.random.default_rng(0)
     def publish(it):
-        client.put(keys.LEARNER_STATUS, pack({"type": "learner_status", "iteration": it, "steps_per_s": 6400 + 50 * rng.standard_normal(),
-            "mean_reward": 2.0 + 0.05 * it, "mean_episode_length": 9.5, "num_envs": n, "terrain_level": 1.2,
-            "terrain_levels": {"pyramid_stairs": 1.6, "inverted_stairs": 1.1, "boxes": 0.9, "plane": 1.4}, "servers": ["sim-0"]}))
+        client.put(keys.LEARNER_STATUS, pack(LearnerStatus(
+            iteration=it, num_envs=n, steps_per_s=6400 + 50 * rng.standard_normal(), mean_reward=2.0 + 0.05 * it,
+            mean_episode_length=9.5, terrain_level=1.2, servers=[ServerShare("sim-0", n)],
+            terrain_levels={"pyramid_stairs": 1.6, "inverted_stairs": 1.1, "boxes": 0.9, "plane": 1.4}).to_wire()))
         if "f" in latest:
             f = decode_arrays(unpack(latest["f"]))
             hs = np.asarray(f["height_scan"], np.float32)
             hat = (hs + 0.03 * rng.standard_normal(hs.shape)).astype(np.float32)[None]
             v = np.asarray(f["base_lin_vel"][:1], np.float32) + 0.05
-            client.put(keys.learner_estimates("sim-0"), pack({"type": "estimates", "env_ids": np.array([f["selected"]], np.int32),
-                "height_scan_hat": hat, "base_lin_vel_hat": v}))
+            client.put(keys.learner_estimates("sim-0"), pack(LearnerEstimates(
+                "sim-0", np.array([f["selected"]], np.int32), height_scan_hat=hat, base_lin_vel_hat=v).to_wire()))
     with sync_playwright() as p:
         b = p.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_ARGS)
         page = b.new_page(viewport={"width": 1600, "height": 1000})

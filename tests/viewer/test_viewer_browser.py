@@ -14,6 +14,7 @@ import pytest
 
 from prior_common.protocol import keys
 from prior_common.protocol.codec import pack
+from prior_common.protocol.messages import LearnerEstimates, LearnerStatus, ServerShare
 from services.viewer.app import ViewerApp, ViewerOptions
 from tests.sim_server.processes import ServerProcess
 
@@ -146,16 +147,16 @@ def test_learner_status_and_estimates_reach_the_panels(chromium, viewer, sim, cl
     page = open_page(chromium, viewer)
     try:
         wait_for_scene(page, viewer)
-        status = {"iteration": 42, "steps_per_s": 12345.0, "mean_reward": 3.5, "mean_episode_length": 8.5,
-                  "terrain_levels": {"pyramid_stairs": 2.5, "boxes": 1.0},
-                  "servers": [{"id": SERVER_ID, "envs": 2}]}  # as services/learner/serving/status_publisher.py sends it
+        # typed as services/learner/serving/status_publisher.py sends them
+        status = LearnerStatus(iteration=42, num_envs=2, steps_per_s=12345.0, mean_reward=3.5, mean_episode_length=8.5,
+                               terrain_levels={"pyramid_stairs": 2.5, "boxes": 1.0}, servers=[ServerShare(SERVER_ID, 2)])
         hat = np.linspace(-0.2, 0.3, 2 * 17 * 11, dtype=np.float32).reshape(2, 17, 11)
-        est = {"type": "estimates", "env_ids": np.array([0, 1], np.int32), "height_scan_hat": hat,
-               "base_lin_vel_hat": np.array([[0.4, 0.0, 0.0], [0.1, 0.1, 0.0]], np.float32)}
+        est = LearnerEstimates(SERVER_ID, np.array([0, 1], np.int32), height_scan_hat=hat,
+                               base_lin_vel_hat=np.array([[0.4, 0.0, 0.0], [0.1, 0.1, 0.0]], np.float32))
 
         def published_and_shown():
-            client_session.put(keys.LEARNER_STATUS, pack({"type": "learner_status", **status}))
-            client_session.put(keys.learner_estimates(SERVER_ID), pack(est))
+            client_session.put(keys.LEARNER_STATUS, pack(status.to_wire()))
+            client_session.put(keys.learner_estimates(SERVER_ID), pack(est.to_wire()))
             return ("12,345" in viewer.panels.status_md.content and "pyramid stairs" in viewer.panels.status_md.content
                     and f"{SERVER_ID} (2 envs)" in viewer.panels.status_md.content
                     and "estimator" in viewer.panels.scan.label and "+0.40" in viewer.panels.vel_md.content)

@@ -17,7 +17,7 @@ import zenoh
 
 from prior_common.protocol import keys
 from prior_common.protocol.codec import Limits, ProtocolError, pack, unpack
-from prior_common.protocol.messages import SelectRequest
+from prior_common.protocol.messages import LearnerEstimates, LearnerStatus, SelectRequest, ServerShare
 
 SCAN_SHAPE = (17, 11)
 SELECT_LIMITS = Limits(max_message_bytes=64 * 1024, max_array_bytes=64 * 1024)
@@ -86,13 +86,13 @@ class EstimatesPublisher:
             pub = self._pubs.get(member.server_id)
             if pub is None:
                 pub = self._pubs[member.server_id] = _publisher(self.session, keys.learner_estimates(member.server_id))
-            message: dict[str, Any] = {"type": "learner_estimates", "server_id": member.server_id,
-                                       "env_ids": (env_ids[mine] - cols.start).astype(np.int32)}
-            if height_scan_hat is not None:
-                message["height_scan_hat"] = np.asarray(height_scan_hat[mine], np.float32).reshape(-1, *SCAN_SHAPE)
-            if velocity_hat is not None:
-                message["base_lin_vel_hat"] = np.asarray(velocity_hat[mine], np.float32).reshape(-1, 3)
-            pub.put(pack(message))
+            message = LearnerEstimates(
+                member.server_id, (env_ids[mine] - cols.start).astype(np.int32),
+                height_scan_hat=None if height_scan_hat is None else np.asarray(height_scan_hat[mine],
+                                                                                  np.float32).reshape(-1, *SCAN_SHAPE),
+                base_lin_vel_hat=None if velocity_hat is None else np.asarray(velocity_hat[mine],
+                                                                               np.float32).reshape(-1, 3))
+            pub.put(pack(message.to_wire()))
 
     def close(self) -> None:
         for entity in [self._sub, *self._pubs.values()]:
@@ -108,17 +108,17 @@ def make_publishers(session, env):
     status_pub = _publisher(session, keys.LEARNER_STATUS)
 
     def on_iteration(stats: dict) -> None:
-        losses = stats.get("losses", {})
-        message = {
-            "type": "learner_status", "mode": str(stats.get("mode", "train")), "iteration": int(stats["iteration"]), "num_envs": int(stats["num_envs"]),
-            "steps_per_s": float(stats["steps_per_s"]), "mean_reward": float(stats.get("mean_reward") or 0.0),
-            "mean_episode_length": float(stats.get("mean_episode_length") or 0.0),
-            "terrain_level": float(stats.get("terrain_level") or 0.0),
-            "terrain_levels": {k: float(v) for k, v in (stats.get("terrain_levels") or {}).items()},
-            "collection_s": float(stats.get("collection_s", 0.0)), "update_s": float(stats.get("update_s", 0.0)),
-            "losses": {k: float(v) for k, v in losses.items()},
-            "servers": [{"id": m.server_id, "envs": int(m.num_envs)} for m in getattr(env, "members", [])],
-        }
-        status_pub.put(pack(message))
+        def finite(name: str) -> float:  # as the runner reports it (NaN before the first episode ends)
+            return float(stats.get(name) or 0.0)
+
+        message = LearnerStatus(
+            iteration=int(stats["iteration"]), num_envs=int(stats["num_envs"]), steps_per_s=finite("steps_per_s"),
+            mode=str(stats.get("mode", "train")), mean_reward=finite("mean_reward"),
+            mean_episode_length=finite("mean_episode_length"), terrain_level=finite("terrain_level"),
+            terrain_levels={k: float(v) for k, v in (stats.get("terrain_levels") or {}).items()},
+            collection_s=finite("collection_s"), update_s=finite("update_s"),
+            losses={k: float(v) for k, v in (stats.get("losses") or {}).items()},
+            servers=[ServerShare(m.server_id, int(m.num_envs)) for m in getattr(env, "members", [])])
+        status_pub.put(pack(message.to_wire()))
 
     return on_iteration, EstimatesPublisher(session, env)
