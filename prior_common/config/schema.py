@@ -227,6 +227,7 @@ class TerminationConfig(Strict):
     max_tilt_rad: float = Field(1.0, gt=0, description="Fail when the base tilts more than this.")
     min_base_height: float = Field(0.30, description="Fail when the base is this low above the terrain under it.")
     base_contact: bool = Field(True, description="Fail on pelvis or torso contact with the terrain.")
+    max_qvel: float = Field(1e3, gt=0, description="Treat a sim as diverged past this |qvel| (m/s, rad/s).")
 
 
 class EnvConfig(Strict):

@@ -19,6 +19,7 @@ from prior_common.env.commands import sample_commands
 from prior_common.env.randomization import DomainRandomizer
 from prior_common.env.rewards import StepState, compute_rewards
 from prior_common.env.scene import PARKED_HALF, PARKED_Z, build_scene
+from prior_common.env.terminations import TerminationState, compute_terminations
 from prior_common.gait.calibration import speed_map
 from prior_common.gait.generator import GaitGenerator
 from prior_common.robot import constants as C
@@ -27,8 +28,6 @@ from prior_common.terrain.curriculum import TerrainCurriculum
 from prior_common.terrain.geometry import distance_to_edges
 from prior_common.terrain.grid import TerrainGrid
 from prior_common.terrain.height_lookup import HeightLookup
-
-TERMINATION_REASONS = ("base_contact", "tilt", "low_base", "diverged")
 
 
 class LocomotionEnv:
@@ -377,19 +376,12 @@ class LocomotionEnv:
         self.was_contact[:] = contact
         edge = distance_to_edges(self.edges, feet[:, :, :2])
 
-        t = cfg.env.termination
-        sd = self.sensordata
-        base_contact = np.zeros(self.num_envs, dtype=bool)
-        if t.base_contact:
-            base_contact = np.any(sd[:, self.idx.base_contact_adr] > 0, axis=1)
-        tilt = gravity[:, 2] > -np.cos(t.max_tilt_rad)
         height = self.qpos[:, 2] - base_h
-        low = height < t.min_base_height
-        finite = np.all(np.isfinite(self.qpos), axis=1) & np.all(np.isfinite(self.qvel), axis=1)
-        diverged = self.diverged | ~finite | np.any(np.abs(self.qvel) > 1e3, axis=1)
-        failed = base_contact | tilt | low | diverged
+        failed, reasons = compute_terminations(TerminationState(
+            projected_gravity=gravity, base_height=height, base_contact=self.sensordata[:, self.idx.base_contact_adr],
+            qpos=self.qpos, qvel=self.qvel, sim_error=self.diverged), cfg.env.termination)
+        diverged = reasons["diverged"]
         timed_out = self.episode_length >= self.max_episode_length
-        reasons = {"base_contact": base_contact, "tilt": tilt, "low_base": low, "diverged": diverged}
 
         state = StepState(
             dt=self.dt, commands=self.commands, base_lin_vel=lin, base_ang_vel=ang, projected_gravity=gravity,

@@ -19,7 +19,7 @@ from prior_common.robot.constants import leg_joint_indices
 
 @dataclass
 class StepState:
-    """What the reward and termination functions see after a control step (numpy, N envs)."""
+    """What the reward functions see after a control step (numpy, N envs); `failed` from the termination terms."""
 
     dt: float
     commands: np.ndarray  # (N, 3) vx, vy, wz

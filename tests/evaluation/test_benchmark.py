@@ -1,4 +1,4 @@
-"""`prior eval`: numbers of scripted controllers, the success rule, and the checkpoint path (InferencePolicy)."""
+"""`prior eval`: scripted controllers' numbers, the success rule, the checkpoint path (InferencePolicy), the report."""
 
 from __future__ import annotations
 
@@ -10,16 +10,13 @@ import pytest
 from prior_cli.main import main
 from prior_common.config import load_preset
 from prior_common.robot.z1 import STANDING_BASE_HEIGHT
-from services.learner.evaluation.benchmark import (
-    EvalSettings,
-    evaluate,
-    evaluate_checkpoint,
-    evaluate_policy,
-    make_tile_env,
-    standing_policy,
-    success_rule,
-)
+from services.learner import evaluation
+from services.learner.evaluation.benchmark import EvalSettings, evaluate_checkpoint, evaluate_policy
 from services.learner.evaluation.curves import training_mean_level
+from services.learner.evaluation.report import jsonable, markdown_table
+from services.learner.evaluation.rollout import evaluate, standing_policy
+from services.learner.evaluation.success import success_rule
+from services.learner.evaluation.tile_env import make_tile_env
 from tests.evaluation.helpers import SMALL_ARGS, Teleport, blind_config, train_tiny
 
 REQUIRED = {"training_mean_level", "curriculum_probe_level", "mean_reward", "fall_rate", "mean_vel_error"}
@@ -186,3 +183,16 @@ def test_mean_level_comes_from_the_run_logs(curriculum_run, tmp_path, capsys):
     assert main(["eval", "--checkpoint", str(lone), *args, "--curriculum-episodes", "0"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["training_mean_level"] is None and result["curriculum_probe_level"] is None
+
+
+def test_report_is_strict_json_and_aligned_markdown():
+    assert jsonable({"a": (np.float32(0.5), np.int64(2)), 3: [float("nan"), np.inf], "x": np.arange(2)}) == \
+        {"a": [0.5, 2], "3": [None, None], "x": [0, 1]}
+    table = markdown_table(["Terrain", "Success"], [["plane", 0.25], ["gaps", None]])
+    assert table.splitlines() == ["| Terrain | Success |", "|---------|---------|", "| plane   | 0.250   |",
+                                  "| gaps    | –       |"]
+
+
+def test_the_package_names_resolve():
+    for name in evaluation.__all__:
+        getattr(evaluation, name)

@@ -36,7 +36,9 @@ from prior_common.config import config_from_dict, load_preset
 from prior_common.config.presets import PRESET_DIR, deep_merge
 from prior_common.config.schema import PriorConfig
 
-from .benchmark import EvalSettings, PAPER_TERRAINS, add_training_level, evaluate_checkpoint, jsonable, markdown_table
+from .benchmark import EvalSettings, add_training_level, evaluate_checkpoint
+from .report import jsonable, markdown_table
+from .success import PAPER_TERRAINS
 
 FULL = "paper"
 NO_GAIT = "no-ref-gait"

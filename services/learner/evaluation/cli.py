@@ -6,7 +6,7 @@ import json
 import sys
 from pathlib import Path
 
-TERRAINS = ("pyramid_stairs", "inverted_stairs", "boxes", "plane", "gaps")
+from .success import EVAL_TERRAINS as TERRAINS
 
 
 def register(sub) -> None:
@@ -133,7 +133,9 @@ def _log(msg: str) -> None:
 def cmd_eval(args) -> int:
     from prior_common.config import load_preset
 
-    from .benchmark import evaluate_checkpoint, evaluate_policy, format_report, standing_policy
+    from .benchmark import evaluate_checkpoint, evaluate_policy
+    from .report import format_report
+    from .rollout import standing_policy
 
     settings = _settings(args)
     overrides = _overrides(args)

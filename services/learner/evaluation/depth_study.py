@@ -246,6 +246,7 @@ def run_study(cfg: PriorConfig, resolutions: Sequence[tuple[int, int]], out: str
     out.mkdir(parents=True, exist_ok=True)
     configs = [resolution_config(cfg, rows, cols) for rows, cols in resolutions]
     blind = config_from_dict(deep_merge(cfg.model_dump(mode="json"), {"sensors": {"depth": {"enabled": False}},
+                                                                         "learner": {"use_depth": False},
                                                                          "env": {"curriculum": False}}), "no depth")
     envs = [LocomotionEnv(c, num_envs=num_envs, num_threads=num_threads, seed=seed) for c in configs + [blind]]
     rates = interleaved_throughput(envs, seconds, rounds, seed)

@@ -1,0 +1,98 @@
+"""The benchmark's output: strict JSON values, and the plain report (Table IV's columns plus the extra
+ones, then a per-terrain, per-level table) as markdown."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from .success import EVAL_TERRAINS, PAPER_TERRAINS
+
+
+def jsonable(value):
+    """NaN/inf → None, numpy scalars → Python, tuples → lists (strict JSON)."""
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        v = float(value)
+        return v if math.isfinite(v) else None
+    if isinstance(value, np.ndarray):
+        return jsonable(value.tolist())
+    return value
+
+
+def _f(value, digits=3) -> str:
+    if value is None:
+        return "–"
+    if isinstance(value, float):
+        return f"{value:.{digits}f}"
+    return str(value)
+
+
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    cells = [list(header)] + [[_f(c) if not isinstance(c, str) else c for c in r] for r in rows]
+    widths = [max(len(r[i]) for r in cells) for i in range(len(header))]
+    line = lambda r: "| " + " | ".join(c.ljust(w) for c, w in zip(r, widths)) + " |"  # noqa: E731
+    return "\n".join([line(cells[0]), "|" + "|".join("-" * (w + 2) for w in widths) + "|"] + [line(r) for r in cells[1:]])
+
+
+PAPER_HEADER = ["Mean Level", "Pyramid Stairs", "Inverted Stairs", "Boxes", "Plane", "Mean Reward"]
+EXTRA_HEADER = ["Gaps", "Fall rate", "Vel err (m/s)", "Joint RMSE (rad)", "Slip (m/s)", "Clearance (m)", "CoT",
+                "Action rate", "Curriculum probe level"]
+
+
+def paper_row(result: dict) -> list:
+    """Table IV's columns (Mean Level from the training logs, success rates at the fixed level) and the extra
+    ones, for one result."""
+    o = result.get("overall", {})
+    succ = lambda k: result[k]["success_rate"] if k in result else None  # noqa: E731
+    return [result.get("training_mean_level"), *(succ(k) for k in PAPER_TERRAINS), result.get("mean_reward"),
+            succ("gaps"), result.get("fall_rate"), result.get("mean_vel_error"), o.get("joint_rmse"), o.get("foot_slip"),
+            o.get("foot_clearance"), o.get("cost_of_transport"), o.get("action_smoothness"),
+            result.get("curriculum_probe_level")]
+
+
+def format_report(result: dict) -> str:
+    s = result.get("settings", {})
+    lines = []
+    ck = result.get("checkpoint")
+    if ck:
+        lines.append(f"checkpoint {ck['path']} (iteration {ck['iteration']}, preset {ck['preset']})")
+    lines.append(f"command {tuple(s.get('command', ()))}, {s.get('seconds')} s episodes, {s.get('episodes')} per tile, "
+                 f"levels {s.get('levels')}, noise {'on' if s.get('noise') else 'off'}, seed {s.get('seed')}")
+    lines.append("")
+    lines.append(markdown_table(PAPER_HEADER + EXTRA_HEADER, [paper_row(result)]))
+    lines.append("")
+    header = ["Terrain", "Level", "Success", "Falls", "Reward/step", "Vel err", "Vel err 1 s", "Progress (m)", "Joint RMSE",
+              "Slip", "Clearance", "CoT", "Action rate", "Training level", "Probe level"]
+    rows = []
+    for k in EVAL_TERRAINS:
+        if k not in result:
+            continue
+        e = result[k]
+        groups = [(e["level"], e)] + ([(e["top_level"], e["top"])] if "top" in e else [])
+        for lv, g in groups:
+            rows.append([k, str(lv), g["success_rate"], g["fall_rate"], g["mean_reward"], g["mean_vel_error"],
+                         g.get("mean_vel_error_1s"), g["mean_progress"], g["joint_rmse"], g["foot_slip"], g["foot_clearance"],
+                         g["cost_of_transport"], g["action_smoothness"], e.get("training_mean_level"),
+                         e.get("curriculum_probe_level")])
+    lines.append(markdown_table(header, rows))
+    lines.append("")
+    tl = result.get("training_level")
+    if tl:
+        lines.append(f"Mean Level: {tl['mean_level']:.3f}, training logs of {tl['run']}, mean of iterations "
+                     f"{tl['first_iteration']}–{tl['iteration']} ({tl['iterations']} logged, window {tl['window']})")
+    else:
+        lines.append("Mean Level: – (no run logs: pass --checkpoint RUN_DIR or --run RUN_DIR)")
+    cur = result.get("curriculum_probe")
+    if cur:
+        lines.append(f"curriculum probe (not the Mean Level): mean level {cur['mean_level']:.3f} after {cur['steps']} "
+                     f"steps from uniform start levels ({cur['envs']} envs, {cur['episodes_ended']} episodes ended)")
+    return "\n".join(lines)
