@@ -88,7 +88,7 @@ def resolution_config(cfg: PriorConfig, rows: int, cols: int) -> PriorConfig:
     fovy = math.degrees(2 * math.atan(math.tan(crop_fov / 2) * full[0] / rows))
     over = {"sensors": {"depth": {"enabled": True, "crop": [rows, cols], "full_resolution": list(full),
                                   "fovy_deg": fovy}},
-            "env": {"curriculum": False}}
+            "env": {"curriculum": False}, "learner": {"use_depth": True}}  # a depth policy reads what is cast
     return config_from_dict(deep_merge(cfg.model_dump(mode="json"), over), f"depth {rows}x{cols}")
 
 
