@@ -12,6 +12,9 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, help="run folder: checkpoints/, TensorBoard events, config.json")
     p.add_argument("--iterations", type=int, default=None, help="stop after this many iterations in total")
     p.add_argument("--resume", action="store_true", help="continue from <out>/checkpoints/latest.pt")
+    p.add_argument("--init", default=None, metavar="CHECKPOINT",
+                   help="initial actor and critic weights (a checkpoint file, run folder or shipped policy of the same "
+                        "networks, e.g. the stage before), a fresh optimiser and iteration 0")
     p.add_argument("--threads", type=int, default=None, help="MuJoCo threads (default: the preset's)")
     add_preset_args(p)
     p.set_defaults(func=cmd_train)
@@ -28,9 +31,17 @@ def cmd_train(args) -> int:
     cfg = load_config(args)
     env = LocalVecEnv(LocomotionEnv(cfg, num_threads=args.threads))
     runner = LearnerRunner(env, cfg.learner, out_dir=args.out, config_json=cfg.model_dump_json())
-    if args.resume:
-        latest = Path(args.out) / "checkpoints" / LATEST
+    latest = Path(args.out) / "checkpoints" / LATEST
+    if args.resume and latest.exists():
         print(f"[train] resuming from {latest} at iteration {runner.load(latest)}")
+    elif args.resume:
+        print(f"[train] --resume: no {latest}, starting at iteration 0")
+    if args.init and not (args.resume and latest.exists()):
+        from services.learner.serving.shipped import resolve_checkpoint
+
+        path = resolve_checkpoint(args.init)
+        runner.load_weights(path)
+        print(f"[train] initial weights from {path}")
     total = args.iterations if args.iterations is not None else cfg.learner.max_iterations
     runner.learn(max(0, total - runner.iteration))
     runner.close()

@@ -39,7 +39,7 @@ from services.learner.models.obs_layout import ObsDims
 from services.learner.serving.policy import InferencePolicy, make_inference_policy
 from services.learner.algorithms.distillation import PriorDistillation, load_teacher
 from services.learner.algorithms.ppo import PriorPPO
-from services.learner.algorithms.storage import PriorRolloutStorage
+from services.learner.algorithms.storage import TEACHER_ACTIONS, PriorRolloutStorage
 from services.learner.envs.base import ElasticVecEnv
 
 IterationCallback = Callable[[dict[str, Any]], None]
@@ -215,6 +215,15 @@ class LearnerRunner:
                                                "config": json.loads(self.config_json)}, indent=2))
         return written
 
+    def load_weights(self, path: str | Path) -> None:
+        """Actor and critic weights of another run (the stage before), nothing else: iteration 0, this run's
+        optimiser and learning rate."""
+        ckpt = load_checkpoint(path, map_location=self.device)
+        if ObsDims.from_json(ckpt["obs_dims"]) != self.dims:
+            raise ValueError(f"{path} was trained on {ckpt['obs_dims']}, this env gives {self.dims.to_json()}")
+        self.actor.load_state_dict(ckpt["actor_state_dict"])
+        self.critic.load_state_dict(ckpt["critic_state_dict"])
+
     def load(self, path: str | Path) -> int:
         """Restore models, optimiser, learning rate, RNG and the iteration count; returns the iteration."""
         ckpt = load_checkpoint(path, map_location=self.device)
@@ -322,9 +331,11 @@ class LearnerRunner:
         return PriorPPO(self.actor, self.critic, storage, policy, self.cfg, self.device)
 
     def _rollout_buffers(self, num_envs: int) -> tuple[PriorRolloutStorage, InferencePolicy]:
+        labels = {TEACHER_ACTIONS: self.dims.num_actions} if self.cfg.algorithm == "distillation" else None
         storage = PriorRolloutStorage(num_envs, self.cfg.num_steps_per_env, self.dims,
                                       self.cfg.proprio_history_length, self.cfg.depth_history_length,
-                                      self.actor.estimator.gru_dim, self.cfg.use_depth, device="cpu")
+                                      self.actor.estimator.gru_dim, self.cfg.use_depth, device="cpu",
+                                      extra_vectors=labels)
         return storage, self._inference_policy(num_envs)
 
     def _inference_policy(self, num_envs: int) -> InferencePolicy:

@@ -88,10 +88,36 @@ def test_the_runner_distills_checkpoints_and_resumes(tmp_path):
     torch.testing.assert_close(runner.actor.distribution.std_param, runner.alg.teacher.distribution.std_param)
 
 
-def test_a_teacher_that_is_not_privileged_is_refused(tmp_path):
-    plain = small_runner(num_envs=4, depth=False).save(tmp_path / "plain.pt")
-    with pytest.raises(ValueError, match="not a privileged teacher"):
-        small_runner(num_envs=4, depth=True, algorithm="distillation", distillation={"teacher": str(plain)})
+def test_a_recurrent_blind_teacher_warm_starts_a_privileged_student(tmp_path):
+    """flat-blind -> terrain-teacher: the labels come from the teacher's own policy at act time (its
+    histories and GRU state), and a few updates on a fixed batch bring the MLP student towards them."""
+    blind = small_runner(num_envs=6, depth=False)
+    blind.learn(1)
+    path = blind.save(tmp_path / "blind.pt")
+    runner = small_runner(num_envs=6, depth=False, actor="privileged", proprio_history_length=1,
+                          algorithm="distillation", distillation={"teacher": str(path), "learning_rate": 3e-3})
+    assert isinstance(runner.actor, TeacherActor) and isinstance(runner.alg.teacher, PriorActor)
+    collect(runner)
+    storage = runner.alg.storage
+    labels = storage.observations["teacher_actions"].clone()
+    assert labels.abs().sum() > 0
+    frozen = {k: getattr(storage, k).clone() for k in ("rewards", "actions", "dones", "values", "returns",
+                                                      "proprio_frames")}
+    observations = storage.observations.clone()
+    errors = []
+    for _ in range(15):
+        for k, v in frozen.items():
+            setattr(storage, k, v.clone())
+        storage.observations = observations.clone()
+        storage.step = storage.num_transitions_per_env
+        errors.append(runner.alg.update()["action_error"])
+    assert errors[-1] < 0.6 * errors[0], errors
+
+
+def test_a_teacher_of_other_observations_is_refused(tmp_path):
+    depth_teacher = small_runner(num_envs=4, depth=True).save(tmp_path / "depth.pt")
+    with pytest.raises(ValueError, match="depth"):
+        small_runner(num_envs=4, depth=False, algorithm="distillation", distillation={"teacher": str(depth_teacher)})
 
 
 def test_the_presets_differ_from_their_base_in_what_their_names_say():

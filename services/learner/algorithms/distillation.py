@@ -1,21 +1,27 @@
-"""DAgger distillation of PRIOR's policy from the privileged terrain teacher (learner.algorithm =
-"distillation"; issue: perceptive walking on a CPU).
+"""DAgger distillation (learner.algorithm = "distillation"): a student learns a frozen teacher's actions
+on the states it visits itself.
 
-The student is PRIOR's actor (proprio history + depth -> GRU estimator -> MLP); the teacher a frozen
-TeacherActor that reads the true base velocity and height scan. Per iteration:
+Two uses here: PRIOR's perceptive policy (proprio history + depth -> GRU estimator -> MLP) distilled from
+the privileged terrain teacher, which reads the true base velocity and height scan (issue: perceptive
+walking on a CPU); and a privileged teacher warm-started from a walking blind policy (flat-blind), so its
+PPO on the terrain curriculum starts from a gait instead of the standing-still optimum. Any actor can
+teach any actor that reads the same observations.
+
+Per iteration:
   - collection: the student acts (its mean, plus `action_noise_std`), or the teacher for the first
-    `teacher_action_iterations` (DAgger's β = 1), through the same InferencePolicy, storage and
-    runner as PPO, so remote sim servers and elastic membership work unchanged;
+    `teacher_action_iterations` (DAgger's β = 1), through the same InferencePolicy, storage and runner
+    as PPO, so remote sim servers and elastic membership work unchanged; the teacher's policy runs at
+    every step (its own histories and GRU state; mirror-averaged if its config says so) and its
+    action is stored as that state's label;
   - update: over whole rollout columns (the GRU runs over the T steps from the stored state, so the
-    gradient length is the rollout length), the teacher labels every visited state with its mean
-    action (the storage holds what it reads: o_t, v_t, m_t, phase), and
-        loss = behaviour(student mean, teacher mean) + c_est · (MSE(v̂) + MSE(ô_{t+1}) + MSE(m̂))
+    gradient length is the rollout length)
+        loss = behaviour(student mean, teacher action) + c_est · (MSE(v̂) + MSE(ô_{t+1}) + MSE(m̂))
                + c_v · MSE(V, returns)
-    The estimator terms keep e_t's meaning; the critic is fitted on the student's own returns so a PPO
-    fine-tune (learner.algorithm = "ppo" from this checkpoint) starts with a value function.
+    The estimator terms keep e_t's meaning (none for a privileged student); the critic is fitted on
+    the student's own returns so a PPO stage from this checkpoint starts with a value function.
 
-rsl-rl's `Distillation` supplies the optimiser and loss set-up, save/load layout and modes; its
-step-by-step generator and stateful models are replaced by the column batches of storage.py.
+rsl-rl's `Distillation` supplies the optimiser and loss set-up and the modes; its step-by-step
+generator and stateful models are replaced by the column batches of storage.py.
 """
 
 from __future__ import annotations
@@ -29,24 +35,23 @@ from tensordict import TensorDict
 
 from prior_common.config.learner import LearnerConfig
 
-from services.learner.models.actor_critic import PriorActor, PriorCritic, TeacherActor
+from services.learner.models.actor_critic import PriorActor, PriorCritic
 from services.learner.serving.checkpoint import actor_from_checkpoint, load_checkpoint
-from services.learner.models.mirror import Mirror
-from services.learner.models.obs_layout import PHASE, PROPRIO_HISTORY, ObsDims
+from services.learner.models.obs_layout import ObsDims
 from services.learner.serving.policy import InferencePolicy, autocast_context, make_inference_policy
-from services.learner.algorithms.storage import PriorRolloutStorage, step_record
+from services.learner.algorithms.storage import TEACHER_ACTIONS, PriorRolloutStorage, step_record
 
 
 class PriorDistillation(Distillation):
     student: PriorActor  # type: ignore[assignment]
-    teacher: TeacherActor  # type: ignore[assignment]
+    teacher: PriorActor  # type: ignore[assignment]
     storage: PriorRolloutStorage
 
-    def __init__(self, actor: PriorActor, critic: PriorCritic, teacher: TeacherActor, storage: PriorRolloutStorage,
+    def __init__(self, actor: PriorActor, critic: PriorCritic, teacher: PriorActor, storage: PriorRolloutStorage,
                  policy: InferencePolicy, cfg: LearnerConfig, device: str | torch.device = "cpu",
                  symmetric_teacher: bool = False) -> None:
         """symmetric_teacher: label with the teacher's mirror-averaged action (its own config's
-        symmetric_inference: the policy its evaluation measured)."""
+        symmetric_inference: the policy its evaluation measured). The storage keeps TEACHER_ACTIONS."""
         d = cfg.distillation
         super().__init__(actor, teacher, storage, num_learning_epochs=d.num_learning_epochs,  # type: ignore[arg-type]
                          gradient_length=storage.num_transitions_per_env, learning_rate=d.learning_rate,
@@ -58,7 +63,6 @@ class PriorDistillation(Distillation):
         # one Adam over the student and the critic (rsl-rl's was over the student only)
         self.optimizer = torch.optim.Adam([*actor.parameters(), *critic.parameters()], lr=d.learning_rate)
         self.symmetric_teacher = symmetric_teacher
-        self.mirror = Mirror(self.device)
         self.precision = cfg.precision
         self.policy = policy  # also builds the teacher's policy for as many envs
         self.num_mini_batches = d.num_mini_batches
@@ -81,16 +85,6 @@ class PriorDistillation(Distillation):
         self.teacher_policy = make_inference_policy(self.teacher, policy.num_envs, self.device, self.precision,
                                                     symmetric=self.symmetric_teacher)
 
-    def teacher_mean(self, obs: TensorDict) -> torch.Tensor:
-        """The teacher's mean action on a batch of stored observations (mirror-averaged if symmetric)."""
-        with torch.no_grad(), autocast_context(self.device, self.precision):
-            mean = self.teacher(obs).float()
-            if self.symmetric_teacher:
-                keys = [PROPRIO_HISTORY, PHASE, *self.teacher.privileged_keys]
-                mirrored = TensorDict(self.mirror.observation({k: obs[k] for k in keys}), batch_size=obs.batch_size)
-                mean = 0.5 * (mean + self.mirror.actions(self.teacher(mirrored).float()))
-        return mean
-
     @property
     def teacher_acts(self) -> bool:
         return self.iteration < self.teacher_action_iterations
@@ -99,7 +93,8 @@ class PriorDistillation(Distillation):
     def act(self, obs: TensorDict) -> torch.Tensor:
         hidden_in = self.policy.hidden
         student = self.policy.act(obs)  # the student's mean; its histories and GRU state move on
-        actions = self.teacher_policy.act(obs) if self.teacher_acts else student
+        self._label = self.teacher_policy.act(obs)  # the teacher's, every step (a recurrent teacher keeps its state)
+        actions = self._label if self.teacher_acts else student
         if self.action_noise_std > 0:
             actions = actions + self.action_noise_std * torch.randn_like(actions)
         with torch.no_grad(), autocast_context(self.device, self.precision):
@@ -115,6 +110,7 @@ class PriorDistillation(Distillation):
         done = dones.to(self.device).reshape(-1).bool()
         self.transition.observations = step_record(self.transition.observations, obs, done,
                                                    self.policy.depth_history is not None)
+        self.transition.observations[TEACHER_ACTIONS] = self._label
         rewards = rewards.to(self.device).float()
         time_outs = extras.get("time_outs")
         if time_outs is not None:  # bootstrap time-outs, as rsl-rl's PPO does
@@ -142,7 +138,7 @@ class PriorDistillation(Distillation):
             hidden = batch.hidden_states[0].to(self.device)  # type: ignore[union-attr]
             dones = batch.dones.to(self.device)  # type: ignore[union-attr]
             returns = batch.returns.to(self.device)
-            target = self.teacher_mean(obs)
+            target = obs[TEACHER_ACTIONS]
             with autocast_context(self.device, self.precision):
                 mean = self.actor(obs, hidden_state=hidden, dones=dones).float()
                 values = self.critic(obs)
@@ -191,19 +187,19 @@ class PriorDistillation(Distillation):
 
 
 def load_teacher(name_or_path: str | None, student_dims: ObsDims,
-                 device: torch.device | str = "cpu") -> tuple[TeacherActor, LearnerConfig]:
+                 device: torch.device | str = "cpu") -> tuple[PriorActor, LearnerConfig]:
     """The frozen teacher of learner.distillation.teacher, checked against the student's observations."""
     from services.learner.serving.shipped import resolve_checkpoint
 
     if not name_or_path:
         raise ValueError("learner.algorithm 'distillation' needs learner.distillation.teacher (a checkpoint, run "
-                         "folder or shipped policy of a learner.actor = privileged policy)")
+                         "folder or shipped policy)")
     path = resolve_checkpoint(name_or_path)
     teacher, cfg, dims = actor_from_checkpoint(load_checkpoint(path, map_location="cpu"))
-    if not isinstance(teacher, TeacherActor):
-        raise ValueError(f"teacher {name_or_path!r} ({path}) is not a privileged teacher (learner.actor is "
-                         f"{cfg.actor!r}); distill from a learner.actor = privileged policy")
-    for field in ("proprio", "phase", "height_scan", "base_lin_vel", "num_actions"):
+    fields = ["proprio", "phase", "num_actions"] + (["height_scan", "base_lin_vel"] if teacher.privileged_keys else [])
+    if teacher.estimator.uses_depth:
+        fields.append("depth")
+    for field in fields:
         if getattr(dims, field) != getattr(student_dims, field):
             raise ValueError(f"teacher {name_or_path!r} was trained on {field} {getattr(dims, field)}, the student's "
                              f"env gives {getattr(student_dims, field)}")

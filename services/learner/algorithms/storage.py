@@ -39,6 +39,7 @@ DEPTH_STORAGE_DTYPE = torch.float16  # depth is normalised to [0, 1]: fp16 keeps
 # keeps (H2 - 1) × this many frames so that the previous distinct frames of step 0 are still there.
 DEPTH_MAX_REPEAT = 3
 VECTOR_KEYS = (PHASE, HEIGHT_SCAN, BASE_LIN_VEL, NEXT_PROPRIO, NEXT_VALID)
+TEACHER_ACTIONS = "teacher_actions"  # distillation: the teacher's action at each visited state (DAgger labels)
 
 
 def step_record(current: TensorDict, next_obs: TensorDict, done: torch.Tensor, with_depth: bool) -> TensorDict:
@@ -54,9 +55,12 @@ def step_record(current: TensorDict, next_obs: TensorDict, done: torch.Tensor, w
 
 class PriorRolloutStorage(RolloutStorage):
     def __init__(self, num_envs: int, num_steps: int, dims: ObsDims, proprio_history_length: int,
-                 depth_history_length: int, gru_dim: int, use_depth: bool, device: str = "cpu") -> None:
+                 depth_history_length: int, gru_dim: int, use_depth: bool, device: str = "cpu",
+                 extra_vectors: dict[str, int] | None = None) -> None:
+        """extra_vectors: more per-step vectors to keep, name -> size (distillation's teacher actions)."""
         sizes = {PHASE: dims.phase, HEIGHT_SCAN: dims.height_scan, BASE_LIN_VEL: dims.base_lin_vel,
-                 NEXT_PROPRIO: dims.proprio, NEXT_VALID: 1}
+                 NEXT_PROPRIO: dims.proprio, NEXT_VALID: 1, **(extra_vectors or {})}
+        self.vector_keys = tuple(sizes)
         template = TensorDict({k: torch.zeros(num_envs, d) for k, d in sizes.items()}, batch_size=[num_envs])
         super().__init__("rl", num_envs, num_steps, template, [dims.num_actions], device)
         self.proprio_history_length = proprio_history_length
@@ -88,7 +92,7 @@ class PriorRolloutStorage(RolloutStorage):
         self.proprio_frames[self.proprio_history_length - 1 + t].copy_(obs[PROPRIO])
         if self.depth_frames is not None:
             self.depth_frames[self.depth_prefix + t].copy_(obs[DEPTH])
-        transition.observations = obs.select(*VECTOR_KEYS)
+        transition.observations = obs.select(*self.vector_keys)
         super().add_transition(transition)
 
     def _save_hidden_states(self, hidden_states: tuple) -> None:
