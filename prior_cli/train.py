@@ -15,6 +15,9 @@ def register(sub) -> None:
     p.add_argument("--init", default=None, metavar="CHECKPOINT",
                    help="initial actor and critic weights (a checkpoint file, run folder or shipped policy of the same "
                         "networks, e.g. the stage before), a fresh optimiser and iteration 0")
+    p.add_argument("--init-std", type=float, default=None, metavar="S",
+                   help="with --init: start PPO's exploration noise at this std instead of the checkpoint's (a "
+                        "policy distilled to act on its mean falls under its teacher's noise)")
     p.add_argument("--threads", type=int, default=None, help="MuJoCo threads (default: the preset's)")
     add_preset_args(p)
     p.set_defaults(func=cmd_train)
@@ -40,8 +43,8 @@ def cmd_train(args) -> int:
         from services.learner.serving.shipped import resolve_checkpoint
 
         path = resolve_checkpoint(args.init)
-        runner.load_weights(path)
-        print(f"[train] initial weights from {path}")
+        runner.load_weights(path, std=args.init_std)
+        print(f"[train] initial weights from {path}" + (f", action std {args.init_std}" if args.init_std else ""))
     total = args.iterations if args.iterations is not None else cfg.learner.max_iterations
     runner.learn(max(0, total - runner.iteration))
     runner.close()

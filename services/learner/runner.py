@@ -215,14 +215,17 @@ class LearnerRunner:
                                                "config": json.loads(self.config_json)}, indent=2))
         return written
 
-    def load_weights(self, path: str | Path) -> None:
+    def load_weights(self, path: str | Path, std: float | None = None) -> None:
         """Actor and critic weights of another run (the stage before), nothing else: iteration 0, this run's
-        optimiser and learning rate."""
+        optimiser and learning rate; `std`: the action noise to start from instead of the checkpoint's."""
         ckpt = load_checkpoint(path, map_location=self.device)
         if ObsDims.from_json(ckpt["obs_dims"]) != self.dims:
             raise ValueError(f"{path} was trained on {ckpt['obs_dims']}, this env gives {self.dims.to_json()}")
         self.actor.load_state_dict(ckpt["actor_state_dict"])
         self.critic.load_state_dict(ckpt["critic_state_dict"])
+        if std is not None:
+            with torch.no_grad():
+                self.actor.distribution.std_param.fill_(std)  # type: ignore[union-attr]
 
     def load(self, path: str | Path) -> int:
         """Restore models, optimiser, learning rate, RNG and the iteration count; returns the iteration."""
