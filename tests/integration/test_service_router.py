@@ -42,7 +42,7 @@ def test_standalone_router_relays_between_clients_and_stops_cleanly():
 
 def test_prior_cli_registers_sim_server_and_router():
     from prior_cli.main import build_parser
-    from services.learner import router
+    from prior_common.protocol import router
     from services.sim_server import cli
 
     parser = build_parser()
