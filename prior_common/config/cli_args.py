@@ -9,9 +9,9 @@ import argparse
 DEFAULT_PRESET = "flat-blind"  # its shipped policy walks (prior_common/policies)
 
 
-def add_preset_args(p: argparse.ArgumentParser, default: str = DEFAULT_PRESET) -> None:
+def add_preset_args(p: argparse.ArgumentParser, default: str | None = DEFAULT_PRESET, help: str | None = None) -> None:
     p.add_argument("--preset", default=default,
-                   help=f"preset name (prior_common/config/presets) or a YAML/JSON path (default: {default})")
+                   help=help or f"preset name (prior_common/config/presets) or a YAML/JSON path (default: {default})")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config field, e.g. --set env.num_envs=128 (repeatable)")
 

@@ -73,9 +73,9 @@ def register(sub) -> None:
 
 
 def _add_config_args(p, preset_help: str, default: str | None = None) -> None:
-    p.add_argument("--preset", default=default, help=preset_help)
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config field, e.g. --set terrain.rows=5 (repeatable)")
+    from prior_common.config.cli_args import add_preset_args
+
+    add_preset_args(p, default=default, help=preset_help)
 
 
 def _add_eval_args(p, prefix: str = "", skip: tuple[str, ...] = (), probe_episodes: float = 3.0) -> None:
