@@ -10,6 +10,7 @@ from prior_cli.common import add_preset_args, load_config
 
 # Other packages add their own bench subcommands through register_bench(bench_subparsers).
 BENCH_MODULES = ("services.learner.bench", "prior_cli.bench_e2e", "services.viewer.bench")
+OPTIONAL_DEPENDENCIES = ("torch", "tensordict", "rsl_rl", "viser")
 
 
 def register(sub) -> None:
@@ -26,11 +27,24 @@ def register(sub) -> None:
     s.add_argument("--json", action="store_true", help="print JSON only")
     add_preset_args(s)
     s.set_defaults(func=cmd_sim)
+    q = b.add_parser("policy", help="the policy API under K concurrent clients (latency, throughput, batching)")
+    q.add_argument("--clients", type=int, default=1, help="concurrent clients, each its own Zenoh session")
+    q.add_argument("--seconds", type=float, default=5.0)
+    q.add_argument("--robots", type=int, default=1, help="robots per call")
+    src = q.add_mutually_exclusive_group()
+    src.add_argument("--checkpoint", default=None, help="policy to serve with torch (default: the shipped flat-blind)")
+    src.add_argument("--onnx", default=None, metavar="FILE", help="an exported graph, served with onnxruntime")
+    q.add_argument("--window-ms", type=float, default=1.0, help="the server's batching window")
+    q.add_argument("--processes", type=int, default=None, help="client processes (default min(clients, 4, CPUs))")
+    q.add_argument("--threads", type=int, default=1, help="the server's intra-op threads")
+    q.add_argument("--json", action="store_true", help="print JSON only")
+    q.set_defaults(func=cmd_policy)
     for name in BENCH_MODULES:
         try:
             module = importlib.import_module(name)
         except ModuleNotFoundError as err:
-            if err.name and name.startswith(err.name):
+            # not installed, or needs what is not (torch: `prior policy-server --onnx` runs without it)
+            if err.name and (name.startswith(err.name) or err.name.split(".")[0] in OPTIONAL_DEPENDENCIES):
                 continue
             raise
         if hasattr(module, "register_bench"):
@@ -45,4 +59,14 @@ def cmd_sim(args) -> int:
     result = run_sim_bench(cfg, args.envs, args.seconds, args.threads, rounds=args.rounds, log=log,
                            action_noise=args.action_noise)
     print(json.dumps(result))
+    return 0
+
+
+def cmd_policy(args) -> int:
+    from services.learner.serving.policy_bench import run_policy_bench
+
+    result = run_policy_bench(clients=args.clients, seconds=args.seconds, checkpoint=args.checkpoint, onnx=args.onnx,
+                              robots=args.robots, window_ms=args.window_ms, processes=args.processes,
+                              threads=args.threads)
+    print(json.dumps(result) if args.json else json.dumps(result, indent=2))
     return 0

@@ -26,6 +26,7 @@ COMMAND_MODULES = (
     "services.viewer.cli",  # viewer
     "prior_cli.train",  # train (in-process)
     "prior_cli.policy",  # policy-server
+    "prior_cli.sim2sim",  # sim2sim
     "prior_cli.ship",  # ship
     "prior_cli.up",  # up
     "prior_cli.config_cmd",  # config show

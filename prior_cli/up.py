@@ -25,6 +25,9 @@ def register(sub) -> None:
     p.add_argument("--viewer", dest="viewer", action="store_true", default=True)
     p.add_argument("--no-viewer", dest="viewer", action="store_false")
     p.add_argument("--viewer-port", type=int, default=8080)
+    p.add_argument("--serve-policy", action=argparse.BooleanOptionalAction, default=True,
+                   help="the learner answers the policy API (prior/policy/act, info) with its live weights "
+                        "(default: on)")
     p.add_argument("--resume", action="store_true")
     p.add_argument("--checkpoint", default=None,
                    help="initial weights (a path or a shipped policy name; default: the shipped policy of --preset "
@@ -73,6 +76,7 @@ def plan(args) -> list[tuple[str, list[str]]]:
     shared = ["--preset", preset] + [x for o in args.overrides for x in ("--set", o)]
     zcfg = ["--zenoh-config", args.zenoh_config] if args.zenoh_config else []
     learner = ["learner", "--listen", args.listen, "--out", args.out, "--min-servers", str(args.workers), *shared,
+               *(["--serve-policy"] if args.serve_policy else []),
                *zcfg]
     if args.play:
         learner.append("--play")

@@ -2,7 +2,7 @@
 registered through services/learner/bench.py:register_bench).
 
     prior learner --listen ENDPOINT [--preset P] [--set k=v] [--iterations K] [--out DIR] [--resume]
-                  [--checkpoint C] [--precision fp32|bf16] [--zenoh-config F]
+                  [--checkpoint C] [--serve-policy] [--precision fp32|bf16] [--zenoh-config F]
     prior export --checkpoint C --out policy.onnx
 """
 
@@ -35,6 +35,8 @@ def register(subparsers) -> None:
     p.add_argument("--play-seconds", type=float, default=None, help="with --play: stop after this long")
     p.add_argument("--play-speed", type=float, default=1.0,
                    help="with --play: times real time (default 1: what a viewer should show; 0: as fast as it goes)")
+    p.add_argument("--serve-policy", action=argparse.BooleanOptionalAction, default=False,
+                   help="answer prior/policy/act and prior/policy/info with the live weights (refreshed every iteration)")
     p.add_argument("--precision", choices=("fp32", "bf16"), default=None, help="override learner.precision")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default=None, help="override learner.device")
     add_preset_args(p)
@@ -80,6 +82,11 @@ def cmd_learner(args: argparse.Namespace) -> int:
     on_iteration, on_estimates = make_publishers(session, env)
     runner = LearnerRunner(env, cfg.learner, out_dir=out, config_json=cfg.model_dump_json(),
                            on_iteration=on_iteration, on_estimates=on_estimates)
+    live = None
+    if args.serve_policy:  # the runner's actor, handed to the policy API (a copy, refreshed every iteration)
+        from services.learner.serving.policy_server import start_live_policy
+
+        live = start_live_policy(session, runner, cfg.model_dump(mode="json"))
     try:
         resumed = args.resume and (out / "checkpoints" / LATEST).exists()
         if resumed:
@@ -100,12 +107,16 @@ def cmd_learner(args: argparse.Namespace) -> int:
             runner.alg.load(ckpt, {"actor": True, "critic": True}, strict=True)
             runner.iteration = int(ckpt.get("iteration", 0)) if args.play else runner.iteration
             print(f"[learner] {'playing' if args.play else 'initial weights from'} {name}", flush=True)
+        if live is not None:
+            live.update(runner.actor, runner.iteration)  # the weights it starts from
         if args.play:
             runner.play(args.play_seconds, speed=args.play_speed)
             return 0
         total = args.iterations if args.iterations is not None else cfg.learner.max_iterations
         runner.learn(max(0, total - runner.iteration))
     finally:
+        if live is not None:
+            live.shutdown()
         runner.close()
         on_estimates.close()
         env.close()

@@ -1,127 +1,211 @@
-"""The remote policy query API: a trained policy served over Zenoh (`prior/policy/act`,
+"""The remote policy query API with torch: a trained policy served over Zenoh (`prior/policy/act`,
 `prior/policy/info`), through the same InferencePolicy that acts during training.
 
-A client sends observations for n robots; the server keeps each client's estimator state
-(proprio and depth histories, GRU hidden state) between calls, keyed by `client_id`, so a
-robot or a sim2sim loop only ever sends the current frame. `reset` (n,) bool starts new
-episodes. See PROTOCOL.md, "Policy API".
+A client sends the current frame of its n robots; the server keeps each client's estimator state
+(proprio and depth histories, GRU hidden state; the mirrored stream's too for a mirror-averaged
+policy) between calls, keyed by `client_id`, so a robot or a sim2sim loop only ever sends the current
+frame. `reset` (n,) bool starts new episodes. Calls of many clients that arrive within the batching
+window share one forward pass (batching.py: the client table, TTL, expiry, isolation).
+
+`TorchBackend` holds one InferencePolicy (or SymmetricPolicy) per client as that client's state; a
+batch concatenates the states' tensors (a mirror-averaged policy's mirrored streams as further rows)
+into one plain InferencePolicy of the batch's size, acts once, and splits the new state back (the rows
+are independent, so every client gets the actions its own policy would give, to float rounding:
+tests/learner/test_policy_server.py). `LivePolicy` (`prior learner --serve-policy`)
+serves a training run's actor: its weights are copied in after every iteration, under the lock the
+forward pass holds, and every reply carries the iteration they come from. See PROTOCOL.md, "Policy API".
 """
 
 from __future__ import annotations
 
+import copy
 import threading
-import time
 from collections import OrderedDict
+from typing import Any
 
 import numpy as np
+import torch
 
-from prior_common.protocol import keys
-from prior_common.protocol.codec import ProtocolError, decode_array, pack, unpack
+from prior_common.client import ObsSpec, observation_spec
+from prior_common.robot import constants as C
 
-MAX_CLIENTS = 64
-MAX_ROBOTS_PER_CALL = 4096
+from services.learner.models.obs_layout import BASE_LIN_VEL, HEIGHT_SCAN
+from services.learner.serving.batching import BatchingServer
+from services.learner.serving.policy import InferencePolicy, SymmetricPolicy
+
+MAX_CLIENTS = 256
+MAX_ROBOTS_PER_CALL = 1024
+_PRIVILEGED_DIMS = {BASE_LIN_VEL: 3, HEIGHT_SCAN: 187}
 
 
-class PolicyService:
-    """Serves one checkpoint. `handle_act` / `handle_info` map request bytes to reply bytes."""
+def _gather(into: InferencePolicy, parts: list[InferencePolicy]) -> None:
+    """Concatenate the per-robot state of `parts` into `into` (batch = the sum of theirs)."""
+    into.proprio_history.frames = torch.cat([p.proprio_history.frames for p in parts])
+    if into.depth_history is not None:
+        into.depth_history.frames = torch.cat([p.depth_history.frames for p in parts])
+    into.hidden = torch.cat([p.hidden for p in parts], dim=1)
+    into.new_episode = torch.cat([p.new_episode for p in parts])
 
-    def __init__(self, checkpoint: str, device: str = "cpu"):
-        from services.learner.serving.shipped import load_policy
 
-        self.loaded = load_policy(checkpoint, device=device)
+def _scatter(source: InferencePolicy, parts: list[InferencePolicy], offsets: list[int]) -> None:
+    """Each part's rows of `source` back into it, as views: nothing changes a state tensor in place
+    except by its own rows (reset: new_episode, hidden), and acting replaces the tensors."""
+    for p, a, b in zip(parts, offsets[:-1], offsets[1:]):
+        p.proprio_history.frames = source.proprio_history.frames[a:b]
+        if p.depth_history is not None:
+            p.depth_history.frames = source.depth_history.frames[a:b]
+        p.hidden = source.hidden[:, a:b]
+        p.new_episode = source.new_episode[a:b]
+
+
+class TorchBackend:
+    """The torch engine of BatchingServer for one actor (a LoadedPolicy's, or the learner's copy)."""
+
+    name = "torch"
+
+    def __init__(self, loaded, device: str = "cpu"):
+        self.loaded = loaded
         self.device = device
-        self.clients: OrderedDict[str, object] = OrderedDict()
-        self.lock = threading.Lock()
-        self.calls = 0
+        self.iteration = int(loaded.iteration)
+        actor = loaded.actor
+        depth = tuple(actor.dims.depth) if actor.estimator.uses_depth else None
+        self._spec = observation_spec(depth, {k: _PRIVILEGED_DIMS[k] for k in actor.privileged_keys})
+        self._scratch: OrderedDict[int, InferencePolicy] = OrderedDict()  # one policy per batch size
 
-    def info(self) -> dict:
+    def observation_spec(self) -> dict[str, ObsSpec]:
+        return self._spec
+
+    def depth_range(self) -> tuple[float, float]:
+        return tuple(self.loaded.depth_range)
+
+    def info_fields(self) -> dict[str, Any]:
         lp = self.loaded
-        obs = {"proprio": [45], "phase": [1]}
-        if lp.actor.estimator.uses_depth:
-            obs["depth"] = list(lp.actor.dims.depth)
-        return {"type": "policy_info", "checkpoint": lp.name, "iteration": lp.iteration, "preset": lp.preset,
-                "observations": obs, "depth_encoding": "float32 normalised [0, 1] or uint16 mm",
-                "depth_range_m": list(lp.depth_range), "num_actions": 12, "action_scale": lp.action_scale,
+        return {"checkpoint": lp.name, "iteration": self.iteration, "preset": lp.preset,
+                "depth_range_m": tuple(lp.depth_range), "num_actions": C.NUM_ACTIONS, "action_scale": lp.action_scale,
+                "clip_actions": float((lp.config.get("robot") or {}).get("clip_actions", 10.0)),
                 "joint_names": lp.joint_names, "default_joint_pos": lp.default_joint_pos,
-                "control_dt": lp.control_dt, "max_robots": MAX_ROBOTS_PER_CALL}
+                "control_dt": lp.control_dt, "symmetric_inference": bool(lp.symmetric_inference),
+                "config": lp.config}
 
-    def handle_info(self, payload: bytes | None) -> bytes:
-        return pack(self.info())
+    def new_state(self, num_robots: int) -> InferencePolicy:
+        return self.loaded.inference_policy(num_robots, device=self.device)
 
-    def handle_act(self, payload: bytes | None) -> bytes:
-        try:
-            return pack(self._act(unpack(payload)))
-        except ProtocolError as err:
-            return pack({"type": "error", "error": {"code": err.code, "message": str(err), "field": err.field}})
-
-    def _act(self, msg: dict) -> dict:
-        client = msg.get("client_id", "default")
-        if not isinstance(client, str) or not 0 < len(client) <= 64:
-            raise ProtocolError("client_id must be a string of 1-64 characters", field="client_id", code="field")
-        obs_wire = msg.get("obs")
-        if not isinstance(obs_wire, dict):
-            raise ProtocolError("obs must be a map of arrays", field="obs", code="field")
-        proprio = decode_array(obs_wire.get("proprio"), "obs.proprio")
-        if proprio.ndim != 2 or proprio.shape[1] != 45 or not 0 < proprio.shape[0] <= MAX_ROBOTS_PER_CALL:
-            raise ProtocolError(f"obs.proprio must be (n, 45) with 1 <= n <= {MAX_ROBOTS_PER_CALL}, "
-                                f"got {proprio.shape}", field="obs.proprio", code="shape")
-        n = proprio.shape[0]
-        phase = decode_array(obs_wire.get("phase"), "obs.phase").reshape(-1, 1)
-        if phase.shape[0] != n:
-            raise ProtocolError(f"obs.phase must be (n, 1) with n = {n}", field="obs.phase", code="shape")
-        obs = {"proprio": proprio.astype(np.float32), "phase": phase.astype(np.float32)}
-        if self.loaded.actor.estimator.uses_depth:
-            if "depth" not in obs_wire:
-                raise ProtocolError("this policy needs obs.depth", field="obs.depth", code="field")
-            depth = decode_array(obs_wire["depth"], "obs.depth")
-            want = (n, *self.loaded.actor.dims.depth)
-            if depth.shape != want:
-                raise ProtocolError(f"obs.depth must be {want}, got {depth.shape}", field="obs.depth", code="shape")
-            if depth.dtype == np.uint16:
-                near, far = self.loaded.depth_range
-                depth = np.clip((depth.astype(np.float32) / 1000.0 - near) / (far - near), 0, 1)
-            obs["depth"] = depth.astype(np.float32)
-        for name, arr in obs.items():
-            if not np.all(np.isfinite(arr)):
-                raise ProtocolError(f"obs.{name} contains NaN or Inf", field=f"obs.{name}", code="value")
-        reset = msg.get("reset")
-        with self.lock:
-            policy = self._policy_for(client, n)
-            if reset is not None:
-                mask = decode_array(reset, "reset").reshape(-1).astype(bool)
-                if mask.shape[0] != n:
-                    raise ProtocolError(f"reset must be (n,) with n = {n}", field="reset", code="shape")
-                if mask.any():
-                    policy.reset(np.flatnonzero(mask))
-            actions = policy(obs)
-            self.calls += 1
-        return {"type": "policy_act", "actions": actions.astype(np.float32)}
-
-    def _policy_for(self, client: str, n: int):
-        policy = self.clients.get(client)
-        if policy is None or policy.num_envs != n:
-            policy = self.loaded.inference_policy(n, device=self.device)
-            self.clients[client] = policy
-            while len(self.clients) > MAX_CLIENTS:
-                self.clients.popitem(last=False)
-        self.clients.move_to_end(client)
+    def _policy_of_size(self, n: int) -> InferencePolicy:
+        """A plain InferencePolicy of n rows that the batch's state is gathered into (kept per size)."""
+        policy = self._scratch.pop(n, None) or InferencePolicy(self.loaded.actor, n, self.device)
+        self._scratch[n] = policy
+        while len(self._scratch) > 16:
+            self._scratch.popitem(last=False)
         return policy
 
+    @torch.no_grad()
+    def act(self, states: list[InferencePolicy], obs: list[dict[str, np.ndarray]],
+            resets: list[np.ndarray | None]) -> list[np.ndarray]:
+        symmetric = isinstance(states[0], SymmetricPolicy)
+        if len(states) == 1 and not symmetric:  # one client: its own policy acts
+            policy, = states
+            if resets[0] is not None and resets[0].any():
+                policy.reset(np.flatnonzero(resets[0]))
+            return [policy(obs[0])]
+        # Every stream of every client in one forward pass: the clients' rows, then (mirror-averaged
+        # policies) the mirrored robots' rows, as SymmetricPolicy.act computes them in two passes.
+        parts = [s for s in states] + ([s.mirrored for s in states] if symmetric else [])
+        sizes = [p.num_envs for p in parts]
+        offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(int).tolist()
+        n = offsets[len(states)]
+        batch = self._policy_of_size(offsets[-1])
+        _gather(batch, parts)
+        flagged = [np.flatnonzero(r) + a for r, a in zip(resets, offsets) if r is not None and r.any()]
+        if flagged:
+            rows = np.concatenate(flagged)
+            batch.reset(np.concatenate([rows, rows + n]) if symmetric else rows)
+        frames = {k: torch.as_tensor(np.concatenate([o[k] for o in obs])) for k in obs[0]}
+        if symmetric:
+            mirrored = states[0].mirrored_observation(frames)
+            frames = {k: torch.cat([v, mirrored[k]]) for k, v in frames.items() if k in mirrored}
+        actions = batch.act(frames)
+        _scatter(batch, parts, offsets)
+        if symmetric:
+            actions = 0.5 * (actions[:n] + states[0].mirror.actions(actions[n:]))
+        actions = actions.cpu().numpy().astype(np.float32)
+        return [actions[a:b] for a, b in zip(offsets[:-1], offsets[1:len(states) + 1])]
 
-def serve(session, service: PolicyService, stop: threading.Event | None = None) -> None:
+
+class PolicyService(BatchingServer):
+    """`prior policy-server`: one checkpoint (a shipped name, a file or a run folder) served with torch."""
+
+    def __init__(self, checkpoint: str | None, device: str = "cpu", **server_kwargs):
+        from services.learner.serving.shipped import load_policy
+
+        server_kwargs.setdefault("max_clients", MAX_CLIENTS)
+        server_kwargs.setdefault("max_robots", MAX_ROBOTS_PER_CALL)
+        self.loaded = load_policy(checkpoint, device=device)
+        self.device = device
+        super().__init__(TorchBackend(self.loaded, device), **server_kwargs)
+
+    def _policy_for(self, client: str, n: int) -> InferencePolicy:
+        """The state (policy) this server keeps for `client` with n robots (created if new)."""
+        entry = self.table.get(client)
+        if entry is None or entry.num_robots != n:
+            entry = self.table.admit(client, n, self.backend.new_state(n))
+        return entry.state
+
+
+class LivePolicy(BatchingServer):
+    """The learner's live policy (`prior learner --serve-policy`): a copy of the training actor,
+    refreshed with `update(actor, iteration)` after every iteration. The copy (not the actor PPO
+    updates in place) is what acts, so a reply never sees weights half-way through an update."""
+
+    def __init__(self, actor, iteration: int, config: dict, **server_kwargs):
+        from prior_common.config import config_from_dict
+        from services.learner.serving.shipped import LoadedPolicy
+
+        server_kwargs.setdefault("max_clients", MAX_CLIENTS)
+        server_kwargs.setdefault("max_robots", MAX_ROBOTS_PER_CALL)
+        served = copy.deepcopy(actor).cpu().eval()
+        cfg = config_from_dict(config, "the run's config")
+        self.loaded = LoadedPolicy(
+            name="live", iteration=int(iteration), preset=cfg.name, actor=served, config=config,
+            depth_range=(cfg.sensors.depth.near, cfg.sensors.depth.far), action_scale=cfg.robot.action_scale,
+            control_dt=cfg.env.control_dt, joint_names=list(C.LEG_JOINT_NAMES),
+            default_joint_pos=list(C.DEFAULT_JOINT_POS[: C.NUM_ACTIONS]),
+            symmetric_inference=cfg.learner.symmetric_inference)
+        super().__init__(TorchBackend(self.loaded, "cpu"), **server_kwargs)
+
+    thread: threading.Thread | None = None  # start_live_policy's serving thread
+
+    def shutdown(self) -> None:
+        """Stop serving (the queryables are undeclared before this returns)."""
+        self.close()
+        if self.thread is not None:
+            self.thread.join(5)
+
+    @torch.no_grad()
+    def update(self, actor, iteration: int) -> None:
+        state = {k: v.detach().to("cpu", copy=True) for k, v in actor.state_dict().items()}
+        with self.lock:
+            self.loaded.actor.load_state_dict(state)
+            self.loaded.iteration = self.backend.iteration = int(iteration)
+
+
+def serve(session, service: BatchingServer, stop: threading.Event | None = None) -> None:
     """Declare the queryables and serve until `stop` is set (or forever)."""
+    service.serve(session, stop)
 
-    def reply(handler):
-        def on_query(query):
-            payload = query.payload.to_bytes() if query.payload is not None else None
-            query.reply(query.key_expr, handler(payload))
-        return on_query
 
-    q_act = session.declare_queryable(keys.POLICY_ACT, reply(service.handle_act))
-    q_info = session.declare_queryable(keys.POLICY_INFO, reply(service.handle_info))
-    try:
-        while stop is None or not stop.is_set():
-            time.sleep(0.2)
-    finally:
-        q_act.undeclare()
-        q_info.undeclare()
+def start_live_policy(session, runner, config: dict, **server_kwargs) -> LivePolicy:
+    """`prior learner --serve-policy`: serve `runner`'s actor on `session` from a background thread,
+    refreshed after every iteration (chained before the runner's own on_iteration). Call
+    `live.update(runner.actor, runner.iteration)` once initial weights are loaded, `live.shutdown()` at exit."""
+    live = LivePolicy(runner.actor, runner.iteration, config, **server_kwargs)
+    previous = runner.on_iteration
+
+    def on_iteration(stats: dict) -> None:
+        live.update(runner.actor, int(stats["iteration"]))
+        if previous is not None:
+            previous(stats)
+
+    runner.on_iteration = on_iteration
+    live.thread = threading.Thread(target=live.serve, args=(session,), name="live-policy", daemon=True)
+    live.thread.start()
+    return live
