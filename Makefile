@@ -28,3 +28,10 @@ bench: venv
 
 clean:
 	rm -rf $(VENV) runs
+
+# The compose system for real (deploy/docker): needs root and minutes, so not part of `make test`.
+# Starts a Docker engine if none runs (and stops only that one), builds the images offline, runs
+# `docker-compose up --scale sim-server=3` and checks it from the host; prints one JSON line.
+.PHONY: test-docker
+test-docker: venv
+	nice -n 19 $(BIN)/python tests/deploy/docker_system.py $(ARGS)
