@@ -93,6 +93,7 @@ rm -f "$work/context.tar"
 images_s=$(( $(date +%s) - ti ))
 
 size() { docker image inspect --format '{{.Size}}' "$1" | awk '{printf "%.0f", $1 / 1e6}'; }
-printf '{"base_image": "%s", "base_mb": %s, "sim_image_mb": %s, "learner_image_mb": %s, "base_s": %d, "wheelhouse_s": %d, "images_s": %d, "total_s": %d}\n' \
+printf '{"base_image": "%s", "base_mb": %s, "sim_image_mb": %s, "learner_image_mb": %s, '\
+'"base_s": %d, "wheelhouse_s": %d, "images_s": %d, "total_s": %d}\n' \
   "$base" "$(size "$base")" "$(size "prior-locomotion-sim:$tag")" "$(size "prior-locomotion:$tag")" \
   "$base_s" "$wheels_s" "$images_s" "$(( $(date +%s) - t0 ))"

@@ -15,7 +15,8 @@
 # volume, compose), PRIOR_CHECKPOINT / PRIOR_POLICY (auto: the preset's shipped policy; none; a name or a
 # path such as /runs/compose), PRIOR_PUBLISH_HOST (where the router and policy ports are published,
 # 127.0.0.1; 0.0.0.0 for sim servers and robots on other machines, with auth on), PRIOR_VIEWER_PORT (8080),
-# PRIOR_POLICY_PORT (7448), PRIOR_ZENOH_CONFIG (a client config in ./zenoh, e.g. /etc/prior/client.json5).
+# PRIOR_POLICY_PORT (7448), PRIOR_ZENOH_CONFIG (a client config in ./zenoh, e.g. /etc/prior/client.json5),
+# PRIOR_ZENOH_PROTO (tcp; tls once ./zenoh's configs carry certificates).
 #
 # Runs with Debian's docker-compose 1.29 (the Compose Specification: no `version:`, depends_on conditions)
 # and with `docker compose` v2.
@@ -26,8 +27,9 @@ x-common: &common
     - ./zenoh:/etc/prior:ro
   environment: &environment
     PRIOR_PRESET: ${PRIOR_PRESET:-flat-blind}
-    PRIOR_ZENOH_CONNECT: tcp/router:7447
+    PRIOR_ZENOH_CONNECT: ${PRIOR_ZENOH_PROTO:-tcp}/router:7447
     PRIOR_ZENOH_CONFIG: ${PRIOR_ZENOH_CONFIG:-}
+    PRIOR_ZENOH_PROTO: ${PRIOR_ZENOH_PROTO:-tcp}
 
 x-sim-image: &sim-image
   image: prior-locomotion-sim:${PRIOR_IMAGE_TAG:-latest}
@@ -53,8 +55,8 @@ services:
     <<: [*common, *sim-image]
     # the project's router rather than zenohd: the same Zenoh version as every client (eclipse-zenoh's
     # wheel), no image to pull, the same --zenoh-config for auth and TLS
-    command: ["python", "-m", "prior_common.protocol.router", "--listen", "tcp/0.0.0.0:7447",
-              "--zenoh-config", "/etc/prior/router.json5"]
+    command: ["python", "-m", "prior_common.protocol.router", "--listen",
+              "${PRIOR_ZENOH_PROTO:-tcp}/0.0.0.0:7447", "--zenoh-config", "/etc/prior/router.json5"]
     ports:
       - "${PRIOR_PUBLISH_HOST:-127.0.0.1}:${PRIOR_ROUTER_PORT:-7447}:7447"
     healthcheck:
@@ -67,8 +69,8 @@ services:
 
   learner:
     <<: [*common, *learner-image, *router-healthy]
-    command: ["prior-docker", "learner", "--connect", "tcp/router:7447", "--out", "/runs/${PRIOR_RUN:-compose}",
-              "--resume", "--wait-servers", "600"]
+    command: ["prior-docker", "learner", "--connect", "${PRIOR_ZENOH_PROTO:-tcp}/router:7447",
+              "--out", "/runs/${PRIOR_RUN:-compose}", "--resume", "--wait-servers", "600"]
     environment:
       <<: *environment
       PRIOR_CHECKPOINT: ${PRIOR_CHECKPOINT:-auto}
@@ -100,7 +102,7 @@ services:
 
   viewer:
     <<: [*common, *sim-image, *router-healthy]
-    command: ["python", "-m", "services.viewer", "--connect", "tcp/router:7447", "--port", "8080"]
+    command: ["python", "-m", "services.viewer", "--connect", "${PRIOR_ZENOH_PROTO:-tcp}/router:7447", "--port", "8080"]
     ports:
       - "127.0.0.1:${PRIOR_VIEWER_PORT:-8080}:8080"
     healthcheck:
@@ -114,8 +116,9 @@ services:
   policy-server:
     # on by default: robots and sim2sim clients connect to host port 7448 (PolicyClient) or to the router
     <<: [*common, *learner-image, *router-healthy]
-    command: ["prior-docker", "policy-server", "--mode", "router", "--listen", "tcp/0.0.0.0:7448",
-              "--connect", "tcp/router:7447"]
+    command: ["prior-docker", "policy-server", "--mode", "router",
+              "--listen", "${PRIOR_ZENOH_PROTO:-tcp}/0.0.0.0:7448",
+              "--connect", "${PRIOR_ZENOH_PROTO:-tcp}/router:7447"]
     environment:
       <<: *environment
       PRIOR_POLICY: ${PRIOR_POLICY:-auto}

@@ -27,7 +27,9 @@ import sys
 import threading
 import time
 
-ROUTER_LOCAL = "tcp/127.0.0.1:7447"
+PROTO = os.environ.get("PRIOR_ZENOH_PROTO") or "tcp"  # tls where the compose file turned TLS on
+ROUTER_LOCAL = f"{PROTO}/127.0.0.1:7447"
+POLICY_LOCAL = f"{PROTO}/127.0.0.1:7448"
 
 
 def _session(connect: str | None, timeout_s: float):
@@ -56,8 +58,9 @@ def health_sim(args) -> int:
     prefix = "".join(c if c.isalnum() or c in "_.-" else "-" for c in socket.gethostname())[:40] + "-"
     session = _session(args.connect, args.timeout)
     try:
-        ids = sorted(sid for r in session.liveliness().get(keys.SIM_LIVELINESS_ALL, timeout=args.timeout)
-                     if r.ok is not None and (sid := keys.server_id_from_key(str(r.ok.key_expr)) or "").startswith(prefix))
+        replies = session.liveliness().get(keys.SIM_LIVELINESS_ALL, timeout=args.timeout)
+        found = (keys.server_id_from_key(str(r.ok.key_expr)) or "" for r in replies if r.ok is not None)
+        ids = sorted(sid for sid in found if sid.startswith(prefix))
         if not ids:
             print(f"sim: no sim server {prefix}* is alive", file=sys.stderr)
             return 1
@@ -110,7 +113,7 @@ def health_viewer(args) -> int:
 def health_policy(args) -> int:
     from prior_common.client import PolicyClient
 
-    client = PolicyClient(connect=args.connect or "tcp/127.0.0.1:7448", timeout_s=args.timeout)
+    client = PolicyClient(connect=args.connect or POLICY_LOCAL, timeout_s=args.timeout)
     try:
         info = client.info()
     finally:

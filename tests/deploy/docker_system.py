@@ -178,9 +178,9 @@ class StatusWatch:
                 start = len(self.seen)
                 left = deadline - time.monotonic()
                 if left <= 0:
-                    last = self.seen[-1][1] if self.seen else None
-                    raise TimeoutError(f"no learner status {what} within {timeout:.0f} s (last: "
-                                       f"{None if last is None else {k: last.get(k) for k in ('iteration', 'servers')}})")
+                    last = self.seen[-1][1] if self.seen else {}
+                    last = {k: last.get(k) for k in ("iteration", "servers")}
+                    raise TimeoutError(f"no learner status {what} within {timeout:.0f} s (last: {last})")
                 self.cond.wait(min(left, 1.0))
 
     def close(self):
