@@ -18,3 +18,22 @@ def sample_commands(cfg: CommandConfig, n: int, rng: np.random.Generator) -> np.
     stand = rng.random(n) < cfg.standing_fraction
     cmd[stand] = 0.0
     return cmd
+
+
+def integrate_commanded_pose(xy: np.ndarray, yaw: np.ndarray, commands: np.ndarray, dt: float):
+    """One step of the pose a robot that tracked its commands exactly would have: (xy (n, 2), yaw (n,))."""
+    yaw = yaw + commands[:, 2] * dt
+    c, s = np.cos(yaw), np.sin(yaw)
+    vx, vy = commands[:, 0], commands[:, 1]
+    return xy + dt * np.stack([c * vx - s * vy, s * vx + c * vy], axis=1), yaw
+
+
+def commanded_distance(start_xy: np.ndarray, commanded_xy: np.ndarray, commands: np.ndarray,
+                       remaining_s: np.ndarray) -> np.ndarray:
+    """How far from its start an episode's commands would have taken the robot over the full episode length.
+
+    The displacement of the commanded pose so far (a turning command curls the path, so this is less than its
+    length) plus the current command's speed over the time an early end cut off.
+    """
+    so_far = np.linalg.norm(commanded_xy - start_xy, axis=1)
+    return so_far + np.linalg.norm(commands[:, :2], axis=1) * np.maximum(remaining_s, 0.0)

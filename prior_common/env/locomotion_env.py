@@ -15,7 +15,7 @@ from mujoco import batch as mjbatch
 
 from prior_common.config.schema import PriorConfig
 from prior_common.env import observations as O
-from prior_common.env.commands import sample_commands
+from prior_common.env.commands import commanded_distance, integrate_commanded_pose, sample_commands
 from prior_common.env.randomization import DomainRandomizer
 from prior_common.env.rewards import StepState, compute_rewards
 from prior_common.env.scene import PARKED_HALF, PARKED_Z, build_scene
@@ -79,6 +79,8 @@ class LocomotionEnv:
         self.episode_length = np.zeros(n, dtype=np.int64)
         self.episode_return = np.zeros(n)
         self.start_xy = np.zeros((n, 2))
+        self.commanded_xy = np.zeros((n, 2))  # where exact tracking of the episode's commands would be
+        self.commanded_yaw = np.zeros(n)
         self.air_time = np.zeros((n, 2))
         self.was_contact = np.ones((n, 2), dtype=bool)
         self.prev_foot_pos = np.zeros((n, 2, 3))
@@ -130,8 +132,11 @@ class LocomotionEnv:
         if judge and not self._first_reset and self.cfg.env.curriculum:
             walked = np.linalg.norm(self.qpos[ids, :2] - self.start_xy[ids], axis=1)
             # over the full episode length (Rudin et al., Isaac Lab), not the time it lasted: a robot that
-            # tracks well and then falls early has walked less than half of it and is demoted
-            commanded = np.linalg.norm(self.commands[ids, :2], axis=1) * self.max_episode_length * self.dt
+            # tracks well and then falls early has walked less than half of it and is demoted. The distance
+            # is the commanded pose's displacement, not speed × time: a yaw command curls the path, and a
+            # robot that followed it exactly must not be demoted for ending near its start.
+            remaining_s = (self.max_episode_length - self.episode_length[ids]) * self.dt
+            commanded = commanded_distance(self.start_xy[ids], self.commanded_xy[ids], self.commands[ids], remaining_s)
             self.curriculum.update(ids, walked, commanded)
         self._place_terrain(ids)
         self.randomizer.apply(ids, self.batch)
@@ -160,6 +165,8 @@ class LocomotionEnv:
         self.episode_length[ids] = 0
         self.episode_return[ids] = 0.0
         self.start_xy[ids] = pos[:, :2]
+        self.commanded_xy[ids] = pos[:, :2]
+        self.commanded_yaw[ids] = O.yaw_of(quat)
         self.air_time[ids] = 0.0
         self.was_contact[ids] = True
         self.prev_qd[ids] = 0.0
@@ -186,6 +193,8 @@ class LocomotionEnv:
             self.diverged[np.asarray(err.ids, dtype=np.int64)] = True
         self.total_steps += 1
         self.episode_length += 1
+        self.commanded_xy, self.commanded_yaw = integrate_commanded_pose(
+            self.commanded_xy, self.commanded_yaw, self.commands, self.dt)
 
         self._resample_commands()
         self.gait.step(self.commands)

@@ -4,6 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from prior_common.env.commands import commanded_distance, integrate_commanded_pose
 from prior_common.env import LocomotionEnv
 from prior_common.env import observations as O
 from prior_common.robot import constants as C
@@ -299,6 +300,33 @@ def test_demotion_below_half_the_commanded_distance():
     env.reset_ids(np.array([0, 1]))
     assert list(env.curriculum.levels) == [1, 2]
     assert env.tile[0, 0] == 1
+
+
+def test_commanded_pose_of_a_turning_command_curls():
+    """0.5 m/s with 0.5 rad/s for 20 s is a 1 m circle: its displacement is a chord, not 10 m of path."""
+    xy, yaw = np.zeros((1, 2)), np.zeros(1)
+    cmd = np.array([[0.5, 0.0, 0.5]])
+    for _ in range(1000):
+        xy, yaw = integrate_commanded_pose(xy, yaw, cmd, 0.02)
+    assert np.linalg.norm(xy) == pytest.approx(2 * abs(np.sin(5.0)), abs=0.01)
+    assert commanded_distance(np.zeros((1, 2)), xy, cmd, np.zeros(1))[0] == pytest.approx(np.linalg.norm(xy))
+
+
+def test_a_robot_that_followed_a_turning_command_is_not_demoted():
+    env = _curriculum_env()
+    env.curriculum.levels[:] = 2
+    env.reset()
+    env.commands[:] = (0.6, 0.0, 0.4)
+    for _ in range(env.max_episode_length):  # the commanded pose over the whole episode, as step() integrates it
+        env.episode_length += 1
+        env.commanded_xy, env.commanded_yaw = integrate_commanded_pose(
+            env.commanded_xy, env.commanded_yaw, env.commands, env.dt)
+    chord = np.linalg.norm(env.commanded_xy - env.start_xy, axis=1)
+    assert np.all(chord < 0.5 * 0.6 * env.max_episode_length * env.dt)  # speed × time would demote both
+    _walk(env, 0, float(chord[0]))  # env 0 ended where the command led: kept
+    _walk(env, 1, 0.1 * float(chord[1]))  # env 1 stayed near its start: demoted
+    env.reset_ids(np.array([0, 1]))
+    assert list(env.curriculum.levels) == [2, 1]
 
 
 def test_a_restart_is_not_judged_by_the_curriculum():
