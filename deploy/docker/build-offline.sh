@@ -40,7 +40,7 @@ if [ "$force" = 1 ] || ! docker image inspect "$base" >/dev/null 2>&1; then
     --dpkgopt='path-exclude=/usr/share/man/*' --dpkgopt='path-exclude=/usr/share/locale/*' \
     --dpkgopt='path-exclude=/usr/share/info/*' \
     "$suite" "$work/base.tar"
-  docker import --change 'ENV LANG=C.UTF-8' --change 'CMD ["python3"]' \
+  docker import --change 'ENV LANG=C.UTF-8' --change 'CMD ["python3"]' --change 'LABEL org.prior-locomotion.build-offline=1' \
     --message "Debian $suite minbase + python3 (mmdebstrap)" "$work/base.tar" "$base" >/dev/null
   rm -f "$work/base.tar"
 fi
@@ -78,18 +78,22 @@ tar -C "$root" --exclude='__pycache__' --exclude='*.pyc' --exclude='*.egg-info' 
   pyproject.toml prior_common services prior_cli deploy/docker/Dockerfile deploy/docker/prior_docker.py \
   -C "$work" wheels
 ti=$(date +%s)
-for target in sim learner; do
-  name=$([ "$target" = sim ] && echo prior-locomotion-sim || echo prior-locomotion)
+# The build stage is tagged too (prior-locomotion-build): the cache of the next build. Every image made
+# here carries the label below, so the versions that a new build replaced (untagged now) are removed
+# afterwards, and no other image of the engine: with vfs each of them holds gigabytes.
+label=org.prior-locomotion.build-offline=1
+for target in build sim learner; do
+  case $target in build) name=prior-locomotion-build ;; sim) name=prior-locomotion-sim ;; *) name=prior-locomotion ;; esac
   log "image: $name:$tag (target $target, base $base)"
-  # (the build stages stay as untagged images: the cache of the next build; `docker image prune` frees them)
   if ! docker build --network none --target "$target" -f deploy/docker/Dockerfile --build-arg BASE="$base" \
-      -t "$name:$tag" - < "$work/context.tar" > "$work/build-$target.log" 2>&1; then
+      --label "$label" -t "$name:$tag" - < "$work/context.tar" > "$work/build-$target.log" 2>&1; then
     tail -40 "$work/build-$target.log" >&2
     log "docker build of $target failed (all of it: $work/build-$target.log)"
     exit 1
   fi
 done
 rm -f "$work/context.tar"
+docker image prune --force --filter "label=$label" >/dev/null
 images_s=$(( $(date +%s) - ti ))
 
 size() { docker image inspect --format '{{.Size}}' "$1" | awk '{printf "%.0f", $1 / 1e6}'; }

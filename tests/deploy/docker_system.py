@@ -318,25 +318,37 @@ def system_test(args, report: dict, workdir: Path) -> None:
             log(f"rejoined {t - tk:.0f} s after the kill (docker-compose up), iteration {s['iteration']}")
 
             # a sim server that dies by itself (its process killed from the host, as a crash or the OOM
-            # killer would): the restart policy brings the container back and it rejoins
+            # killer would): the restart policy brings the container back and it rejoins. A restart can
+            # be quicker than the learner notices the loss: then the server comes back under the same id
+            # (same host name, same pid), its next step fails ("step before the first reset") and the
+            # learner drops and rejoins it in one sync, so no status need show it missing.
             crashed = compose(env, "ps", "-q", "sim-server").stdout.split()[-1]
             host = inspect(crashed, "{{.Config.Hostname}}")
             init_pid = inspect(crashed, "{{.State.Pid}}")
             child = run(["ps", "-o", "pid=", "--ppid", init_pid]).stdout.split()[0]  # under docker-init
             restarts = int(inspect(crashed, "{{.RestartCount}}") or 0)
-            before = watch.seen[-1][1]["iteration"]
-            log(f"kill -9 of the sim server process {child} in {crashed[:12]} at iteration {before}")
+            log(f"kill -9 of sim server process {child} in {crashed[:12]}, iteration {watch.seen[-1][1]['iteration']}")
             tk = time.monotonic()
             os.kill(int(child), signal.SIGKILL)
-            # dropped first (its token goes with its process), then back once the policy restarted it
-            t, s = watch.wait(lambda s: not mine(s), args.timeout, "with the crashed server dropped", after=tk)
-            report["crash"] = {"dropped_after_s": round(t - tk, 1)}
-            t, s = watch.wait(lambda s: len(server_ids(s)) == 3 and mine(s)
-                              and int(inspect(crashed, "{{.RestartCount}}") or 0) > restarts,
-                              args.timeout, "with the crashed server restarted by its policy and back", after=t)
-            report["crash"].update(rejoined_after_s=round(t - tk, 1), iteration_rejoined=s["iteration"],
-                                   restart_count=int(inspect(crashed, "{{.RestartCount}}") or 0))
-            log(f"the restart policy brought it back; rejoined {t - tk:.0f} s after the crash")
+            deadline = time.monotonic() + 120
+            while int(inspect(crashed, "{{.RestartCount}}") or 0) <= restarts and time.monotonic() < deadline:
+                time.sleep(0.5)
+            tr = time.monotonic()
+            restart_count = int(inspect(crashed, "{{.RestartCount}}") or 0)
+            if restart_count <= restarts:
+                raise AssertionError("the restart policy did not restart the crashed sim server within 120 s")
+            restarted = watch.seen[-1][1]["iteration"]
+            t, s = watch.wait(lambda s: len(server_ids(s)) == 3 and mine(s) and s["iteration"] > restarted + 1,
+                              args.timeout, "with the crashed server restarted by its policy and back", after=tr)
+            learner_log = run(["docker", "logs", compose(env, "ps", "-q", "learner").stdout.split()[0]],
+                              check=False).stderr
+            report["crash"] = {"restarted_after_s": round(tr - tk, 1), "restart_count": restart_count,
+                               "status_showed_it_missing": any(not mine(st) for ts, st in watch.seen if ts > tk),
+                               "learner_saw": [line.strip()[:160] for line in learner_log.splitlines()
+                                               if host in line and "membership" in line][-2:],
+                               "back_after_s": round(t - tk, 1), "iteration_back": s["iteration"]}
+            log(f"the restart policy restarted it after {tr - tk:.1f} s; in the learner's status again at iteration "
+                f"{s['iteration']}")
             if s["iteration"] >= args.iterations:
                 raise AssertionError("the learner was done before the servers rejoined: raise --iterations")
 
