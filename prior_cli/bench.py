@@ -9,7 +9,9 @@ import sys
 from prior_cli.common import add_preset_args, load_config
 
 # Other packages add their own bench subcommands through register_bench(bench_subparsers).
-BENCH_MODULES = ("services.learner.bench", "prior_cli.bench_e2e", "services.viewer.bench")
+BENCH_MODULES = ("services.learner.bench", "services.learner.evaluation.time_to_walk", "prior_cli.bench_e2e",
+                 "services.viewer.bench", "services.learner.overlap_bench")
+BENCH_MODULES += ("prior_cli.fuzz", "prior_cli.soak")  # hostile input at volume; the kill-and-restart soak
 OPTIONAL_DEPENDENCIES = ("torch", "tensordict", "rsl_rl", "viser")
 
 

@@ -72,8 +72,10 @@ def cmd_e2e(args) -> int:
     endpoint = _free_endpoint()
     router = open_router(endpoint)
     shared = ["--preset", args.preset] + [x for o in args.overrides for x in ("--set", o)]
-    servers = [subprocess.Popen([sys.executable, "-m", "services.sim_server", "--connect", endpoint, "--id", f"bench{i}",
-                                 "--envs", str(args.envs), "--threads", str(args.threads), *shared],
+    from prior_common.supervision import supervised_popen
+
+    servers = [supervised_popen([sys.executable, "-m", "services.sim_server", "--connect", endpoint, "--id",
+                                 f"bench{i}", "--envs", str(args.envs), "--threads", str(args.threads), *shared],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for i in range(args.workers)]
     try:
         remote = RemoteVecEnv(router, min_servers=args.workers, wait_for_servers_s=120)

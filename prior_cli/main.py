@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import re
 import sys
 
 # Idle OpenMP threads of torch must sleep, not spin: on a few cores they would take the CPU
@@ -33,10 +34,25 @@ COMMAND_MODULES = (
 )
 
 
-def build_parser() -> argparse.ArgumentParser:
+# The module that registers each command: `prior CMD ...` imports only that one, so `prior sim-server`,
+# `prior router` and `prior viewer` (what `prior up` starts) never import torch through another command's module
+# (tests/security/test_ports.py checks this map against COMMAND_MODULES).
+MODULE_OF_COMMAND = {
+    "sim": "prior_cli.sim", "gait": "prior_common.gait.cli", "bench": "prior_cli.bench",
+    "sim-server": "services.sim_server.cli", "router": "prior_common.protocol.router",
+    "learner": "services.learner.cli", "export": "services.learner.cli",
+    **dict.fromkeys(("eval", "curves", "ablate", "study"), "services.learner.evaluation.cli"),
+    "viewer": "services.viewer.cli", "train": "prior_cli.train", "policy-server": "prior_cli.policy",
+    "sim2sim": "prior_cli.sim2sim", "ship": "prior_cli.ship", "up": "prior_cli.up", "config": "prior_cli.config_cmd",
+}
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The `prior` parser with every command, or (command given and known) with that command's module only."""
     parser = argparse.ArgumentParser(prog="prior", description="PRIOR: perceptive humanoid locomotion as a service")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name in COMMAND_MODULES:
+    modules = (MODULE_OF_COMMAND[command],) if command in MODULE_OF_COMMAND else COMMAND_MODULES
+    for name in modules:
         try:
             module = importlib.import_module(name)
         except ModuleNotFoundError as err:
@@ -49,7 +65,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    from prior_common.supervision import watch_supervisor
+
+    watch_supervisor()  # started by `prior up` (or another supervisor): stop when it is gone
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(argv[0] if argv else None)
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
@@ -57,9 +77,19 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     except Exception as err:  # a clear one-line error for config and input problems
         from prior_common.config import ConfigError
+        from prior_common.supervision import PortInUseError, port_in_use_from_zenoh
 
+        in_use = err if isinstance(err, PortInUseError) else port_in_use_from_zenoh(
+            err, hint="stop that process or choose another --listen endpoint")
+        if in_use is not None:  # a second router / viewer / `prior up` on a taken port
+            print(f"prior {args.command}: error: {in_use}", file=sys.stderr)
+            return 2
         if isinstance(err, (ConfigError, FileNotFoundError, ValueError)):
             print(f"prior {args.command}: error: {err}", file=sys.stderr)
+            return 2
+        if type(err).__name__ == "ZError":  # e.g. no router at --connect, a refused login or certificate
+            text = re.sub(r"\s+at /\S+\.rs:\d+\.?", "", " ".join(str(err).split()))
+            print(f"prior {args.command}: error: zenoh: {text}", file=sys.stderr)
             return 2
         raise
 

@@ -4,7 +4,8 @@ checkpoints as `prior learner`."""
 
 from __future__ import annotations
 
-from prior_cli.common import add_preset_args, load_config
+from prior_cli.common import add_preset_args
+from services.learner.cli import PRECISION_HELP, PRECISIONS
 
 
 def register(sub) -> None:
@@ -19,6 +20,7 @@ def register(sub) -> None:
                    help="with --init: start PPO's exploration noise at this std instead of the checkpoint's (a "
                         "policy distilled to act on its mean falls under its teacher's noise)")
     p.add_argument("--threads", type=int, default=None, help="MuJoCo threads (default: the preset's)")
+    p.add_argument("--precision", choices=PRECISIONS, default=None, help=PRECISION_HELP)
     add_preset_args(p)
     p.set_defaults(func=cmd_train)
 
@@ -29,9 +31,10 @@ def cmd_train(args) -> int:
     from prior_common.env import LocomotionEnv
     from services.learner.serving.checkpoint import LATEST
     from services.learner.runner import LearnerRunner
+    from services.learner.cli import learner_config_from_args
     from services.learner.envs.local_env import LocalVecEnv
 
-    cfg = load_config(args)
+    cfg = learner_config_from_args(args)
     env = LocalVecEnv(LocomotionEnv(cfg, num_threads=args.threads))
     runner = LearnerRunner(env, cfg.learner, out_dir=args.out, config_json=cfg.model_dump_json())
     latest = Path(args.out) / "checkpoints" / LATEST

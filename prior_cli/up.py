@@ -1,6 +1,11 @@
 """`prior up`: the whole system on one machine — the learner (with the Zenoh router inside),
-N sim servers and the viewer, as separate processes on loopback. Ctrl-C stops them all; the
-exit code is the learner's (0 after --iterations)."""
+N sim servers and the viewer, as separate processes on loopback. Ctrl-C, SIGTERM or SIGHUP stops them
+all: each gets SIGINT (a clean stop), and whatever still runs after --stop-grace seconds (8) gets SIGKILL,
+so `prior up` is gone within the grace and a second — inside `docker stop`'s 10 s. The children die with it
+even when it is SIGKILLed (PR_SET_PDEATHSIG on Linux, else each child watches its parent: see
+prior_common/supervision.py). The exit code is the learner's (0 after --iterations), 130 after SIGINT, 128 +
+the signal after SIGTERM / SIGHUP. A taken --listen or viewer port is one line naming its holder, before
+anything starts."""
 
 from __future__ import annotations
 
@@ -25,6 +30,10 @@ def register(sub) -> None:
     p.add_argument("--viewer", dest="viewer", action="store_true", default=True)
     p.add_argument("--no-viewer", dest="viewer", action="store_false")
     p.add_argument("--viewer-port", type=int, default=8080)
+    p.add_argument("--viewer-host", default="127.0.0.1",
+                   help="address the viewer listens on (default 127.0.0.1: this machine only; 0.0.0.0 for all)")
+    p.add_argument("--stop-grace", type=float, default=8.0,
+                   help="seconds the processes get to stop after Ctrl-C / SIGTERM before SIGKILL (default 8)")
     p.add_argument("--serve-policy", action=argparse.BooleanOptionalAction, default=True,
                    help="the learner answers the policy API (prior/policy/act, info) with its live weights "
                         "(default: on)")
@@ -100,35 +109,96 @@ def plan(args) -> list[tuple[str, list[str]]]:
         procs.append((f"sim-{i}", _prior("sim-server", "--connect", args.listen, "--envs", str(envs), "--threads",
                                          str(args.threads), "--id", f"sim{i}", *shared, *zcfg)))
     if args.viewer:
-        procs.append(("viewer", _prior("viewer", "--connect", args.listen, "--port", str(args.viewer_port), *zcfg)))
+        procs.append(("viewer", _prior("viewer", "--connect", args.listen, "--port", str(args.viewer_port),
+                                       "--host", args.viewer_host, *zcfg)))
     return procs
 
 
+class _Stop(Exception):
+    """Raised in the main thread by the SIGTERM / SIGHUP handler."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _raise_stop(signum, _frame):
+    raise _Stop(signum)
+
+
+def check_ports(args) -> None:
+    """Every endpoint `prior up` will listen on is free, else PortInUseError (one line, its holder named)."""
+    from prior_common.supervision import check_port_free
+
+    for endpoint in str(args.listen).split(","):
+        if endpoint.strip():
+            check_port_free(endpoint.strip(), hint="stop that process or pass another --listen endpoint")
+    if args.viewer:
+        host = args.viewer_host if ":" not in args.viewer_host else f"[{args.viewer_host}]"
+        check_port_free(f"tcp/{host}:{args.viewer_port}", hint="stop that process or pass another --viewer-port")
+
+
+def wait_listening(listen: str, learner: subprocess.Popen, timeout_s: float = 300.0) -> bool:
+    """Until the learner's embedded router accepts TCP connections on the first --listen endpoint (True), or
+    the learner exited (False). A listen endpoint this cannot dial (0.0.0.0, port 0) gets 1 s instead."""
+    import socket
+
+    from prior_common.supervision import parse_endpoint
+
+    try:
+        _, host, port = parse_endpoint(str(listen).split(",")[0])
+    except ValueError:
+        host, port = "", 0
+    host = {"0.0.0.0": "127.0.0.1", "::": "::1", "": "127.0.0.1"}.get(host, host)
+    deadline = time.monotonic() + (timeout_s if port else 1.0)
+    while time.monotonic() < deadline:
+        if learner.poll() is not None:
+            return False
+        if port:
+            try:
+                with socket.create_connection((host, port), timeout=0.5):
+                    return True
+            except OSError:
+                pass
+        time.sleep(0.2)
+    return learner.poll() is None
+
+
 def cmd_up(args) -> int:
+    from prior_common.supervision import stop_processes, supervised_popen
+
     procs: list[tuple[str, subprocess.Popen]] = []
     # Ctrl-C / kill -INT stops everything even when started in the background (`nohup prior up &`), where the
     # shell hands SIGINT down ignored and Python would not raise KeyboardInterrupt; the children then get the
-    # default disposition back too.
+    # default disposition back too. SIGTERM (docker stop, systemd, supervisors) and SIGHUP do the same.
     signal.signal(signal.SIGINT, signal.default_int_handler)
+    stop_signals = [signal.SIGTERM] + ([signal.SIGHUP] if hasattr(signal, "SIGHUP") else [])
+    for sig in stop_signals:
+        if signal.getsignal(sig) is not signal.SIG_IGN:  # nohup leaves SIGHUP ignored: keep it so
+            signal.signal(sig, _raise_stop)
 
-    def stop_all(sig=signal.SIGINT):
-        for _, p in procs:
-            if p.poll() is None:
-                p.send_signal(sig)
-        deadline = time.time() + 10
-        for _, p in procs:
-            try:
-                p.wait(max(0.1, deadline - time.time()))
-            except subprocess.TimeoutExpired:
-                p.kill()
+    def stop_all() -> None:
+        # a second Ctrl-C / SIGTERM (or a forwarding parent's) must not cut this short
+        for sig in (signal.SIGINT, *stop_signals):
+            signal.signal(sig, signal.SIG_IGN)
+        live = [(name, p) for name, p in procs if p.poll() is None]
+        took = stop_processes([p for _, p in live], grace_s=args.stop_grace)
+        killed = [name for name, p in live if p.returncode == -signal.SIGKILL]
+        print(f"[up] stopped in {took:.1f} s" + (f" (SIGKILL after {args.stop_grace:g} s: {', '.join(killed)})"
+                                                if killed else ""), flush=True)
 
     try:
-        for i, (name, argv) in enumerate(plan(args)):
-            procs.append((name, subprocess.Popen(argv)))
-            if i == 0:
-                time.sleep(1.0)  # the router listens before the others connect
+        steps = plan(args)
+        check_ports(args)
+        for i, (name, argv) in enumerate(steps):
+            procs.append((name, supervised_popen(argv)))
+            if i == 0 and not wait_listening(args.listen, procs[0][1]):  # the router first: the viewer does not retry
+                code = procs[0][1].wait()
+                print(f"[up] the learner exited with {code} before its router listened", flush=True)
+                return code or 1
         if args.viewer:
-            print(f"[up] viewer at http://localhost:{args.viewer_port}", flush=True)
+            shown = "localhost" if args.viewer_host in ("127.0.0.1", "0.0.0.0", "::1", "::") else args.viewer_host
+            print(f"[up] viewer at http://{shown}:{args.viewer_port}", flush=True)
         learner = procs[0][1]
         while True:
             code = learner.poll()
@@ -136,13 +206,16 @@ def cmd_up(args) -> int:
                 print(f"[up] learner exited with {code}; stopping the others", flush=True)
                 stop_all()
                 return code
-            for name, p in procs[1:]:
+            for name, p in list(procs[1:]):
                 if p.poll() is not None and p.returncode not in (0, -signal.SIGINT, -signal.SIGTERM):
                     print(f"[up] {name} exited with {p.returncode}; the learner goes on with the rest", flush=True)
                     procs.remove((name, p))
             time.sleep(0.5)
     except KeyboardInterrupt:
         print("[up] stopping", flush=True)
-        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C (or a forwarding parent's) must not cut this short
         stop_all()
         return 130
+    except _Stop as stop:
+        print(f"[up] {signal.Signals(stop.signum).name}: stopping", flush=True)
+        stop_all()
+        return 128 + stop.signum

@@ -19,6 +19,7 @@ talks to went away, and retries until `reconnect_s`.
 from __future__ import annotations
 
 import time
+import reprlib
 import uuid
 from dataclasses import dataclass, field
 from typing import Any
@@ -152,8 +153,8 @@ class ActRequest:
         depth normalised with depth_range). Raises ProtocolError naming the field."""
         kind = m.get("type")
         if kind is not None and kind != ACT_TYPE:
-            raise ProtocolError(f"message type must be {ACT_TYPE!r} (or {RELEASE_TYPE!r}), got {kind!r}", field="type",
-                                code="type")
+            raise ProtocolError(f"message type must be {ACT_TYPE!r} (or {RELEASE_TYPE!r}), got {reprlib.repr(kind)}",
+                                field="type", code="type")
         client = get_field(m, "client_id", str, required=False, default="default")
         if not 0 < len(client) <= MAX_CLIENT_ID:
             raise ProtocolError(f"client_id must be 1-{MAX_CLIENT_ID} characters", field="client_id", code="invalid")
@@ -161,8 +162,8 @@ class ActRequest:
         wire = get_field(m, "obs", dict)
         unknown = sorted(set(map(str, wire)) - set(spec))
         if unknown:
-            raise ProtocolError(f"unknown observations {unknown}; this policy reads {sorted(spec)}", field="obs",
-                                code="invalid")
+            raise ProtocolError(f"unknown observations {reprlib.repr(unknown)}; this policy reads {sorted(spec)}",
+                                field="obs", code="invalid")
         obs: dict[str, np.ndarray] = {}
         n = None
         for name, s in spec.items():
@@ -278,7 +279,8 @@ class PolicyInfo:
     def from_wire(cls, m: dict) -> PolicyInfo:
         raise_if_error(m)
         if m.get("type") != INFO_TYPE:
-            raise ProtocolError(f"message type must be {INFO_TYPE!r}, got {m.get('type')!r}", field="type", code="type")
+            raise ProtocolError(f"message type must be {INFO_TYPE!r}, got {reprlib.repr(m.get('type'))}", field="type",
+                                code="type")
         spec_wire = get_field(m, "observation_spec", dict, required=False, default=None)
         if spec_wire is None:  # a server before typed info: shapes only
             spec = {k: ObsSpec(tuple(v)) for k, v in get_field(m, "observations", dict).items()}
@@ -357,7 +359,10 @@ class PolicyClient:
                 handler = ()
                 time.sleep(0.2)
             for r in handler:  # the first reply (one server answers each query)
-                return unpack((r.ok if r.ok is not None else r.err).payload.to_bytes())
+                raw = (r.ok if r.ok is not None else r.err).payload.to_bytes()
+                if r.ok is None and raw == b"Timeout":  # Zenoh's own reply when the query timed out: no answer
+                    break
+                return unpack(raw)
             if time.monotonic() >= deadline:
                 raise TimeoutError(f"no policy server answered {key} within {self.timeout_s} s"
                                    + (f" (retried for {self.reconnect_s} s)" if self.reconnect_s else ""))

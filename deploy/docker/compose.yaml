@@ -102,7 +102,9 @@ services:
 
   viewer:
     <<: [*common, *sim-image, *router-healthy]
-    command: ["python", "-m", "services.viewer", "--connect", "${PRIOR_ZENOH_PROTO:-tcp}/router:7447", "--port", "8080"]
+    # every interface of the container (the viewer's default is 127.0.0.1); the host publishes it on 127.0.0.1 only
+    command: ["python", "-m", "services.viewer", "--connect", "${PRIOR_ZENOH_PROTO:-tcp}/router:7447", "--port", "8080",
+              "--host", "0.0.0.0"]
     ports:
       - "127.0.0.1:${PRIOR_VIEWER_PORT:-8080}:8080"
     healthcheck:

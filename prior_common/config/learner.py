@@ -119,10 +119,17 @@ class LearnerConfig(BaseModel):
     estimator: EstimatorConfig = Field(default_factory=EstimatorConfig)
 
     # Execution
-    precision: Literal["fp32", "bf16"] = Field(
-        default="fp32", description="bf16 runs forward/backward under torch.autocast(bfloat16); weights stay fp32")
+    precision: Literal["auto", "fp32", "bf16"] = Field(
+        default="auto", description="bf16 runs forward/backward under torch.autocast(bfloat16), weights stay fp32; "
+        "auto = bf16 on a CUDA GPU with native bf16 or a CPU with AMX / AVX512-BF16, fp32 elsewhere (emulated bf16 "
+        "is several times slower: services/learner/precision.py)")
     device: Literal["auto", "cpu", "cuda"] = Field(default="auto", description="auto = cuda when available")
     num_threads: int | None = Field(default=None, description="torch intra-op threads (None = torch default)")
+    overlap: bool = Field(
+        default=False, description="collect the next rollout (a background thread, a copy of the weights from "
+        "before the update) while PPO updates on the last one: one iteration of policy lag, the ratio is "
+        "new / behaviour policy; pays when the sim servers step on other cores or machines. Two rollout storages "
+        "(services/learner/overlap.py); a membership change drains (that iteration runs in turn)")
     seed: int | None = Field(default=None, description="torch seed for weights and action sampling (None: the "
                              "config's seed + 1)")
 

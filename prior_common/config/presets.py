@@ -36,7 +36,12 @@ def deep_merge(base: dict, override: dict) -> dict:
     return out
 
 
+MAX_CONFIG_BYTES = 1 << 20  # presets are a few kB
+
+
 def _read(path: Path) -> dict:
+    if path.stat().st_size > MAX_CONFIG_BYTES:
+        raise ConfigError(f"{path}: larger than a config file may be ({MAX_CONFIG_BYTES >> 10} KiB)")
     text = path.read_text()
     data = json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
     if data is None:

@@ -208,13 +208,33 @@ def motion_clip_from_dict(d, name: str) -> MotionClip:
     return MotionClip(name, fps, root_pos, root_rot, dof[:, cols])
 
 
+MAX_MOTION_BYTES = 64 << 20  # a clip of minutes at 50 Hz is a few MB; the limit holds on disk and unpacked
+
+
+def check_motion_size(path: Path) -> None:
+    """ValueError if a motion file (or an .npz's unpacked members) is larger than MAX_MOTION_BYTES."""
+    import zipfile
+
+    size = path.stat().st_size
+    if size > MAX_MOTION_BYTES:
+        raise ValueError(f"{path}: {size >> 20} MiB, more than a motion file may be ({MAX_MOTION_BYTES >> 20} MiB)")
+    if zipfile.is_zipfile(path):
+        with zipfile.ZipFile(path) as z:
+            unpacked = sum(i.file_size for i in z.infolist())
+        if unpacked > MAX_MOTION_BYTES:
+            raise ValueError(f"{path}: unpacks to {unpacked >> 20} MiB, more than a motion file may be "
+                             f"({MAX_MOTION_BYTES >> 20} MiB)")
+
+
 def load_gmr_pickle(path: str | Path) -> MotionClip:
     path = Path(path)
+    check_motion_size(path)
     return motion_clip_from_dict(restricted_loads(path.read_bytes()), path.stem)
 
 
 def load_motion_npz(path: str | Path) -> MotionClip:
     path = Path(path)
+    check_motion_size(path)
     with np.load(path, allow_pickle=False) as z:
         return motion_clip_from_dict({k: z[k] for k in z.files}, path.stem)
 
@@ -274,6 +294,7 @@ def _single_support_mean(x: np.ndarray, rho: float) -> np.ndarray:
 
 def load_schwartz(path: str | Path, cfg: GaitConfig) -> list[CycleClip]:
     """Robot-space cycles, one per speed bin (slow to fast), mapped as in the module doc."""
+    check_motion_size(Path(path))
     data = json.loads(Path(path).read_text())["Schwartz2008"]
     h = cfg.human
     leg = cfg.robot_leg_length_m

@@ -9,6 +9,7 @@ the sender claims. No pickle, no ext types. See PROTOCOL.md.
 from __future__ import annotations
 
 import math
+import reprlib
 from dataclasses import dataclass
 from typing import Any
 
@@ -99,11 +100,11 @@ def decode_array(
         raise ProtocolError(f"expected an array map, got {type(obj).__name__}", field=field, code="type")
     if obj.keys() != ARRAY_KEYS:
         raise ProtocolError(
-            f"array map needs exactly the keys dtype, shape, data; got {sorted(map(str, obj))}",
+            f"array map needs exactly the keys dtype, shape, data; got {reprlib.repr(sorted(map(str, obj)))}",
             field=field, code="type")
     name, dims, data = obj["dtype"], obj["shape"], obj["data"]
     if not isinstance(name, str) or name not in ALLOWED_DTYPES:
-        raise ProtocolError(f"dtype {name!r} is not allowed (allowed: {', '.join(ALLOWED_DTYPES)})",
+        raise ProtocolError(f"dtype {reprlib.repr(name)} is not allowed (allowed: {', '.join(ALLOWED_DTYPES)})",
                             field=f"{field}.dtype", code="dtype")
     allowed = (dtype,) if isinstance(dtype, str) else dtype
     if allowed is not None and name not in allowed:
@@ -112,8 +113,8 @@ def decode_array(
         raise ProtocolError(f"shape must be a list of at most {limits.max_dims} ints", field=f"{field}.shape",
                             code="shape")
     if not all(type(d) is int and d >= 0 for d in dims):
-        raise ProtocolError(f"shape entries must be non-negative ints, got {dims}", field=f"{field}.shape",
-                            code="shape")
+        raise ProtocolError(f"shape entries must be non-negative ints, got {reprlib.repr(dims)}",
+                            field=f"{field}.shape", code="shape")
     if shape is not None:
         if len(dims) != len(shape) or any(e is not None and d != e for d, e in zip(dims, shape)):
             want = "(" + ", ".join("*" if e is None else str(e) for e in shape) + ")"
@@ -208,7 +209,8 @@ def unpack(data: bytes | bytearray | memoryview | None, *, limits: Limits = DEFA
         raise ProtocolError(f"message must be a msgpack map, got {type(message).__name__}", code="decode")
     version = message.get("v")
     if type(version) is not int or version != PROTOCOL_VERSION:  # not 1.0, not True
-        raise ProtocolError(f"protocol version {version!r} is not supported (this side speaks {PROTOCOL_VERSION})",
+        raise ProtocolError(f"protocol version {reprlib.repr(version)} is not supported "
+                            f"(this side speaks {PROTOCOL_VERSION})",
                             field="v", code="version")
     return message
 

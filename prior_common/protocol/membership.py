@@ -4,6 +4,7 @@
     live.ids()          # heard alive so far (the subscriber has history: tokens declared before it too)
     live.query()        # asks the network now (waits for the replies)
     live.take_left()    # gone since the last call, and not back
+    live.departures(id) # how often its token went so far: a change means the server left (and maybe came back)
     live.close()
 
 Shared by the learner's RemoteVecEnv and the viewer's StreamHub.
@@ -31,6 +32,7 @@ class LiveServers:
         self._live: set[str] = set()
         self._gone: dict[str, float] = {}  # id -> when its token went
         self._left: set[str] = set()  # gone since the last take_left()
+        self._departures: dict[str, int] = {}  # id -> DELETE samples seen (a token that went, even if back since)
         self._subscriber = session.liveliness().declare_subscriber(keys.SIM_LIVELINESS_ALL, self._on_sample,
                                                                    history=True)
 
@@ -48,6 +50,7 @@ class LiveServers:
                 self._live.discard(server_id)
                 self._gone[server_id] = time.monotonic()
                 self._left.add(server_id)
+                self._departures[server_id] = self._departures.get(server_id, 0) + 1
         if self._on_change is not None:
             self._on_change(server_id, alive)
 
@@ -71,6 +74,13 @@ class LiveServers:
         with self._lock:
             left, self._left = self._left, set()
         return left
+
+    def departures(self, server_id: str) -> int:
+        """How many times the server's token went so far. A member whose count grew since it joined left at least
+        once: a restart with the same id (a new process, fresh envs), or a link that broke (a router restart),
+        even when its token is back by now."""
+        with self._lock:
+            return self._departures.get(server_id, 0)
 
     def gone_since(self, server_id: str) -> float | None:
         """Seconds since the server's token went (None while alive or never seen)."""

@@ -7,6 +7,8 @@ field and raises ProtocolError naming the field that is wrong.
 
 from __future__ import annotations
 
+import re
+import reprlib
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -32,7 +34,7 @@ DEPTH_KEY = "depth"
 def expect_type(message: dict, expected: str) -> None:
     got = message.get("type")
     if got != expected:
-        raise ProtocolError(f"message type must be {expected!r}, got {got!r}", field="type", code="type")
+        raise ProtocolError(f"message type must be {expected!r}, got {reprlib.repr(got)}", field="type", code="type")
 
 
 def get_field(message: dict, name: str, kinds: type | tuple[type, ...], *, required: bool = True,
@@ -71,6 +73,18 @@ def get_scalar_map(message: dict, name: str, *, required: bool = False, prefix: 
             raise ProtocolError("must map str to float", field=f"{prefix}{name}.{k}", code="type")
         out[k] = float(v)
     return out
+
+
+_INSTANCE = re.compile(r"[A-Za-z0-9_.\-]{1,64}")
+
+
+def get_instance(message: dict) -> str:
+    """The optional `instance` of a sim server's reply: 1-64 chars of [A-Za-z0-9_.-], "" when absent."""
+    value = get_field(message, "instance", str, required=False, default="")
+    if value and not _INSTANCE.fullmatch(value):
+        raise ProtocolError(f"must be 1-64 characters of [A-Za-z0-9_.-], got {value[:80]!r}", field="instance",
+                            code="invalid")
+    return value
 
 
 def require_finite(array: np.ndarray, field_name: str) -> None:
@@ -255,10 +269,11 @@ class StepReply:
     truncated: np.ndarray  # (N,) bool
     log: dict[str, float] = field(default_factory=dict)
     sim_s: float = 0.0  # seconds the server spent in env.step
+    instance: str = ""  # the answering server process (InfoReply.instance); "" from a server that sends none
 
     def to_wire(self, depth: DepthRange | None) -> dict:
         return {
-            "type": "step_reply", "server_id": self.server_id, "step": int(self.step),
+            "type": "step_reply", "server_id": self.server_id, "instance": self.instance, "step": int(self.step),
             "obs": encode_observations(self.obs, depth),
             "reward": encode_array(np.asarray(self.reward, np.float32)),
             "terminated": encode_array(np.asarray(self.terminated, bool)),
@@ -278,6 +293,7 @@ class StepReply:
             terminated=decode_array(m.get("terminated"), "terminated", dtype="bool", shape=n, limits=limits),
             truncated=decode_array(m.get("truncated"), "truncated", dtype="bool", shape=n, limits=limits),
             log=get_scalar_map(m, "log"), sim_s=float(get_field(m, "sim_s", (int, float), required=False, default=0.0)),
+            instance=get_instance(m),
         )
 
 
@@ -286,17 +302,18 @@ class ResetReply:
     server_id: str
     next_step: int  # always 0: the counter the next StepRequest must carry
     obs: dict[str, np.ndarray]
+    instance: str = ""  # the answering server process (InfoReply.instance)
 
     def to_wire(self, depth: DepthRange | None) -> dict:
-        return {"type": "reset_reply", "server_id": self.server_id, "next_step": int(self.next_step),
-                "obs": encode_observations(self.obs, depth)}
+        return {"type": "reset_reply", "server_id": self.server_id, "instance": self.instance,
+                "next_step": int(self.next_step), "obs": encode_observations(self.obs, depth)}
 
     @classmethod
     def from_wire(cls, m: dict, *, spec: dict[str, ObsField], num_envs: int, depth: DepthRange | None,
                   limits: Limits = DEFAULT_LIMITS) -> ResetReply:
         expect_type(m, "reset_reply")
         return cls(get_field(m, "server_id", str), get_int(m, "next_step"),
-                   decode_observations(m.get("obs"), spec, num_envs, depth, limits=limits))
+                   decode_observations(m.get("obs"), spec, num_envs, depth, limits=limits), get_instance(m))
 
 
 @dataclass
@@ -315,10 +332,12 @@ class InfoReply:
     config: dict = field(default_factory=dict)  # free-form config summary
     terrain: dict = field(default_factory=dict)  # TerrainGrid description, see PROTOCOL.md
     selected: int = 0  # the env whose depth and height scan the episode stream carries now
+    instance: str = ""  # this server process (new at every start): a restart with the same id is a new server
 
     def to_wire(self) -> dict:
         return {
-            "type": "info_reply", "selected": int(self.selected), "server_id": self.server_id, "num_envs": self.num_envs,
+            "type": "info_reply", "selected": int(self.selected), "server_id": self.server_id,
+            "instance": self.instance, "num_envs": self.num_envs,
             "num_actions": self.num_actions,
             "observation_spec": {k: f.to_wire() for k, f in self.observation_spec.items()},
             "depth": self.depth.to_wire() if self.depth else None,
@@ -346,6 +365,7 @@ class InfoReply:
             config=get_field(m, "config", dict, required=False, default={}),
             terrain=get_field(m, "terrain", dict, required=False, default={}),
             selected=get_int(m, "selected", required=False, default=0, minimum=0),
+            instance=get_instance(m),
         )
 
 

@@ -2,13 +2,17 @@
 registered through services/learner/bench.py:register_bench).
 
     prior learner --listen ENDPOINT [--preset P] [--set k=v] [--iterations K] [--out DIR] [--resume]
-                  [--checkpoint C] [--serve-policy] [--precision fp32|bf16] [--zenoh-config F]
+                  [--checkpoint C] [--serve-policy] [--precision auto|fp32|bf16] [--zenoh-config F]
     prior export --checkpoint C --out policy.onnx
 """
 
 from __future__ import annotations
 
 import argparse
+
+PRECISIONS = ("auto", "fp32", "bf16")
+PRECISION_HELP = ("override learner.precision (its default, auto: bf16 on CUDA or a CPU with AMX / AVX512-BF16, "
+                  "else fp32; bf16 on other CPUs is emulated and several times slower)")
 
 
 def register(subparsers) -> None:
@@ -37,7 +41,7 @@ def register(subparsers) -> None:
                    help="with --play: times real time (default 1: what a viewer should show; 0: as fast as it goes)")
     p.add_argument("--serve-policy", action=argparse.BooleanOptionalAction, default=False,
                    help="answer prior/policy/act and prior/policy/info with the live weights (refreshed every iteration)")
-    p.add_argument("--precision", choices=("fp32", "bf16"), default=None, help="override learner.precision")
+    p.add_argument("--precision", choices=PRECISIONS, default=None, help=PRECISION_HELP)
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default=None, help="override learner.device")
     add_preset_args(p)
     p.set_defaults(func=cmd_learner)
@@ -53,7 +57,8 @@ def learner_config_from_args(args: argparse.Namespace):
     from prior_common.config.cli_args import load_config
 
     cfg = load_config(args)
-    updates = {k: v for k, v in (("precision", args.precision), ("device", args.device)) if v is not None}
+    updates = {k: getattr(args, k, None) for k in ("precision", "device")}
+    updates = {k: v for k, v in updates.items() if v is not None}
     if updates:
         cfg = cfg.model_copy(update={"learner": cfg.learner.model_copy(update=updates)})
     return cfg
@@ -76,18 +81,21 @@ def cmd_learner(args: argparse.Namespace) -> int:
         session = open_session("client", connect=args.connect, config_file=args.zenoh_config)
     else:
         session = open_router(args.listen, config_file=args.zenoh_config)
-    env = RemoteVecEnv(session, min_servers=args.min_servers, wait_for_servers_s=args.wait_servers, preset=cfg.name)
-    env.sync_membership()
-    # status on prior/learner/status; estimates for the env each sim server streams (it follows select messages)
-    on_iteration, on_estimates = make_publishers(session, env)
-    runner = LearnerRunner(env, cfg.learner, out_dir=out, config_json=cfg.model_dump_json(),
-                           on_iteration=on_iteration, on_estimates=on_estimates)
-    live = None
-    if args.serve_policy:  # the runner's actor, handed to the policy API (a copy, refreshed every iteration)
-        from services.learner.serving.policy_server import start_live_policy
-
-        live = start_live_policy(session, runner, cfg.model_dump(mode="json"))
+    # everything after the session inside the try: Ctrl-C / SIGTERM while waiting for the sim servers must close
+    # it too, or zenoh's callback threads keep the process alive until SIGKILL
+    env = on_estimates = runner = live = None
     try:
+        env = RemoteVecEnv(session, min_servers=args.min_servers, wait_for_servers_s=args.wait_servers,
+                           preset=cfg.name)
+        env.sync_membership()
+        # status on prior/learner/status; estimates for the env each sim server streams (it follows select messages)
+        on_iteration, on_estimates = make_publishers(session, env)
+        runner = LearnerRunner(env, cfg.learner, out_dir=out, config_json=cfg.model_dump_json(),
+                               on_iteration=on_iteration, on_estimates=on_estimates)
+        if args.serve_policy:  # the runner's actor, handed to the policy API (a copy, refreshed every iteration)
+            from services.learner.serving.policy_server import start_live_policy
+
+            live = start_live_policy(session, runner, cfg.model_dump(mode="json"))
         resumed = args.resume and (out / "checkpoints" / LATEST).exists()
         if resumed:
             print(f"[learner] resuming from {out / 'checkpoints' / LATEST} at iteration "
@@ -117,9 +125,12 @@ def cmd_learner(args: argparse.Namespace) -> int:
     finally:
         if live is not None:
             live.shutdown()
-        runner.close()
-        on_estimates.close()
-        env.close()
+        if runner is not None:
+            runner.close()
+        if on_estimates is not None:
+            on_estimates.close()
+        if env is not None:
+            env.close()
         session.close()
     return 0
 

@@ -9,6 +9,11 @@ Per iteration:
  3. drop the columns whose env.valid_mask is False, compute GAE, run the PPO + estimator update;
  4. progress line, TensorBoard scalars, `on_iteration(stats)`, checkpoint every save_interval.
 
+Two modes (`learn`): in turn (collect, update, collect, ...), or with learner.overlap the next rollout
+is collected on a background thread while the update runs, acting with the weights from before that
+update (one iteration of policy lag; overlap.py). A membership change drains the overlap: the rollout
+in hand is updated on alone, then steps 1-2 run in turn again.
+
 `on_estimates(env_ids, height_scan_hat)` is called during collection (at most every
 `estimates_interval_s`) with numpy arrays: env_ids (n,) int64, height_scan_hat (n, 187) float32,
 for the envs in `estimate_env_ids` (learner-side indices, settable at any time). An on_estimates
@@ -24,6 +29,8 @@ import sys
 import time
 from collections import defaultdict, deque
 from collections.abc import Callable, Iterable, Mapping
+from concurrent.futures import Future
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +48,8 @@ from services.learner.algorithms.distillation import PriorDistillation, load_tea
 from services.learner.algorithms.ppo import PriorPPO
 from services.learner.algorithms.storage import TEACHER_ACTIONS, PriorRolloutStorage
 from services.learner.envs.base import ElasticVecEnv
+from services.learner.overlap import LaggedActing
+from services.learner.precision import with_resolved_precision
 
 IterationCallback = Callable[[dict[str, Any]], None]
 EstimatesCallback = Callable[[np.ndarray, np.ndarray], None]
@@ -77,6 +86,19 @@ class RolloutLog:
         return {name: self.sums[name] / self.counts[name] for name in self.sums}
 
 
+@dataclass
+class Rollout:
+    """A collected rollout, its returns computed, waiting for its update."""
+
+    storage: PriorRolloutStorage
+    num_envs: int  # the envs it stepped
+    samples: int  # env steps kept for the update (dead columns left out)
+    env_log: dict[str, float]
+    mean_step_reward: float
+    seconds: float
+    lagged: bool  # collected beside the update before it, with the weights from before that update
+
+
 class LearnerRunner:
     """Train PRIOR on an rsl-rl VecEnv (LocalVecEnv in-process or RemoteVecEnv over Zenoh).
 
@@ -102,6 +124,7 @@ class LearnerRunner:
         self.print_progress = print_progress
         self.wait_for_envs_s = wait_for_envs_s
         self.device = resolve_device(cfg.device)
+        self.cfg = cfg = with_resolved_precision(cfg, self.device, log=print if print_progress else None)
         if cfg.num_threads:
             torch.set_num_threads(cfg.num_threads)
         torch.manual_seed(cfg.seed if cfg.seed is not None else 1)
@@ -113,11 +136,13 @@ class LearnerRunner:
         self.critic = PriorCritic(self.dims, cfg).to(self.device)
         self.num_envs = int(env.num_envs)
         self._playing = False  # play(): deterministic acting only
-        storage, policy = self._rollout_buffers(self.num_envs)
-        self.alg = self._algorithm(storage, policy)
+        self.alg = self._algorithm(self._storage(self.num_envs), self._inference_policy(self.num_envs))
+        # learner.overlap: the acting side, on a lagged copy of the weights, with a storage pair (overlap.py)
+        self._lagged = LaggedActing(self.alg) if cfg.overlap else None
+        self._rebuild_lagged()
         self.iteration = 0
         self._obs = obs
-        self._columns_lost = False
+        self._buffers_stale = False  # the last rollout lost columns or was cut short: rebuild before the next
         self._writer: Any = None
         self._last_estimates_time = 0.0
         self._callback_errors: set[str] = set()
@@ -127,24 +152,67 @@ class LearnerRunner:
 
     # ---- public API ----------------------------------------------------------------------------
     @property
+    def acting(self) -> PriorPPO | PriorDistillation:
+        """What collects rollouts: the algorithm itself, or with learner.overlap its lagged view (overlap.py)."""
+        return self.alg if self._lagged is None or self._playing else self._lagged.view
+
+    @property
     def policy(self) -> InferencePolicy:
-        return self.alg.policy
+        """The policy that acts in rollouts (and play)."""
+        return self.acting.policy
 
     def learn(self, num_iterations: int | None = None) -> None:
         """Run `num_iterations` more iterations (default: until cfg.max_iterations in total)."""
         stop = self.cfg.max_iterations if num_iterations is None else self.iteration + num_iterations
         self.alg.train_mode()
-        obs = self._obs
-        while self.iteration < stop:
-            if self._sync_membership():
-                obs = self._reset_env()
-            obs, stats = self._iteration(obs)
-            self._report(stats)
-            if self.out_dir is not None and (self.iteration % self.cfg.save_interval == 0 or self.iteration == stop):
-                self.save()
-        self._obs = obs
+        if self._lagged is None:
+            self._learn_in_turn(stop)  # collect, update, collect, update, ...
+        else:
+            self._learn_overlapped(stop)  # update on rollout k while rollout k + 1 is collected
         if self._writer is not None:
             self._writer.flush()
+
+    def _learn_in_turn(self, stop: int) -> None:
+        while self.iteration < stop:
+            if self._sync_membership():
+                self._obs = self._reset_env()
+            self._obs, stats = self._iteration(self._obs)
+            if stats is not None:
+                self._end_iteration(stats, stop)
+
+    def _learn_overlapped(self, stop: int) -> None:
+        """learner.overlap: the collector thread collects rollout k + 1 with the weights from before
+        update k while update k runs. Before a rollout that would start beside an update the membership
+        is synced; a change (or lost columns) drains: update k runs alone, then the buffers are rebuilt
+        and rollout k + 1 is collected in the foreground, with the current weights."""
+        assert self._lagged is not None
+        lagged = self._lagged
+        rollout: Rollout | None = None  # collected, not updated on yet
+        changed: bool | None = None  # the membership sync for the next rollout, once it ran
+        pending: Future[Rollout] | None = None
+        try:
+            while self.iteration < stop:
+                start = time.perf_counter()
+                if rollout is None:  # the first rollout, or the one after a drain: in the foreground
+                    if self._sync_membership(changed):
+                        self._obs = self._reset_env()
+                    rollout = self._collect(lagged.begin(), self.iteration)
+                changed = self._membership_changed() if self.iteration + 1 < stop else None
+                if changed is False:  # the next rollout beside this update
+                    pending = lagged.submit(self._collect, lagged.begin(), self.iteration + 1, True)
+                losses, update_s = self._update(rollout)
+                waited = time.perf_counter()
+                following = pending.result() if pending is not None else None  # re-raises the collector's error
+                pending = None
+                done = time.perf_counter()
+                if losses is not None:
+                    self._end_iteration(self._iteration_stats(rollout, losses, update_s, done - start,
+                                                              wait_s=done - waited), stop)
+                rollout = following
+        except BaseException:
+            lagged.stop(pending)
+            self._buffers_stale = True  # a rollout may have been cut short: rebuild and reset before the next
+            raise
 
     def play(self, seconds: float | None = None, report_every_s: float = 5.0, speed: float = 1.0) -> dict[str, Any]:
         """Step the env with the policy's mean action, without learning, for `seconds` (None: until
@@ -241,48 +309,93 @@ class LearnerRunner:
         return self.iteration
 
     # ---- one iteration ---------------------------------------------------------------------------
-    def _iteration(self, obs: TensorDict) -> tuple[TensorDict, dict[str, Any]]:
+    def _iteration(self, obs: TensorDict) -> tuple[TensorDict, dict[str, Any] | None]:
+        """One iteration in turn: collect, then update (learner.overlap off; `prior bench learner`).
+        Stats None: the rollout lost every env and was not learned from (the iteration is collected again)."""
+        self._obs = obs
+        start = time.perf_counter()
+        rollout = self._collect(self.alg, self.iteration)
+        losses, update_s = self._update(rollout)
+        if losses is None:
+            return self._obs, None
+        return self._obs, self._iteration_stats(rollout, losses, update_s, time.perf_counter() - start)
+
+    def _collect(self, acting: PriorPPO | PriorDistillation, iteration: int, lagged: bool = False) -> Rollout:
+        """num_steps_per_env steps with `acting` (self.alg, or the lagged view) into its storage, from
+        self._obs on; dead columns dropped, returns computed. With learner.overlap this runs on the
+        collector thread: it touches only `acting`, the env, self._obs and the episode and estimate
+        bookkeeping, which the runner's thread leaves alone until it has the result."""
         start = time.perf_counter()
         env_log = RolloutLog()
         step_reward_sum = 0.0
         env_device = self.env.device
-        if isinstance(self.alg, PriorDistillation):
-            self.alg.iteration = self.iteration  # the teacher acts during its first iterations
+        if isinstance(acting, PriorDistillation):
+            acting.iteration = iteration  # the teacher acts during its first iterations
+        obs = self._obs
         with torch.no_grad():
             for _ in range(self.cfg.num_steps_per_env):
-                actions = self.alg.act(obs)
+                if self._lagged is not None:
+                    self._lagged.check_cancelled()
+                actions = acting.act(obs)
                 obs, rewards, dones, extras = self.env.step(actions.to(env_device))
-                self.alg.process_env_step(obs, rewards, dones, extras)
+                acting.process_env_step(obs, rewards, dones, extras)
                 step_reward_sum += float(rewards.float().mean())
                 self._track_episodes(rewards, dones)
                 env_log.add(extras.get("log"))
                 self._publish_estimates()
-            last_obs = obs
+            self._obs = last_obs = obs
             valid = self.env.valid_mask
             if not bool(valid.all()):
                 columns = valid.bool().nonzero().squeeze(-1).cpu()
-                self.alg.storage.keep_columns(columns)
+                acting.storage.keep_columns(columns)
                 last_obs = obs[columns.to(obs.device)]
-                self._columns_lost = True
-            self.alg.compute_returns(last_obs)
-        collected = time.perf_counter()
-        num_samples = self.alg.storage.num_envs * self.cfg.num_steps_per_env
+                self._buffers_stale = True
+            if acting.storage.num_envs:
+                acting.compute_returns(last_obs)
+        return Rollout(acting.storage, self.num_envs, acting.storage.num_envs * self.cfg.num_steps_per_env,
+                       env_log.means(), step_reward_sum / self.cfg.num_steps_per_env, time.perf_counter() - start,
+                       lagged)
+
+    def _update(self, rollout: Rollout) -> tuple[dict[str, float] | None, float]:
+        """The PPO (or distillation) update of the live weights on `rollout`; returns (losses, seconds).
+        A rollout that lost every env (all its sim servers failed in it) has nothing to learn from: no
+        update, losses None, the iteration count unchanged (the buffers are rebuilt before the next)."""
+        if rollout.samples == 0:
+            print("[learner] the rollout lost every env (its sim servers failed): no update; collecting again",
+                  flush=True)
+            return None, 0.0
+        start = time.perf_counter()
+        self.alg.storage = rollout.storage
+        if isinstance(self.alg, PriorDistillation):
+            self.alg.iteration = self.iteration
         losses = self.alg.update()
-        done = time.perf_counter()
         self.iteration += 1
-        env_means = env_log.means()
-        stats: dict[str, Any] = {
+        return losses, time.perf_counter() - start
+
+    def _iteration_stats(self, rollout: Rollout, losses: dict[str, float], update_s: float, iteration_s: float,
+                         wait_s: float = 0.0) -> dict[str, Any]:
+        """iteration_s: wall time of the iteration (collection + update in turn; with overlap, from the
+        end of the last one, its update beside the next collection); wait_s: the part of it spent
+        waiting for that collection once the update was done."""
+        return {
             "iteration": self.iteration,
-            "num_envs": self.num_envs,
-            "samples": num_samples,
-            "steps_per_s": num_samples / max(done - start, 1e-9),
-            "collection_s": collected - start,
-            "update_s": done - collected,
-            "mean_step_reward": step_reward_sum / self.cfg.num_steps_per_env,
-            **self._episode_stats(env_means),
+            "num_envs": rollout.num_envs,
+            "samples": rollout.samples,
+            "steps_per_s": rollout.samples / max(iteration_s, 1e-9),
+            "collection_s": rollout.seconds,
+            "update_s": update_s,
+            "iteration_s": iteration_s,
+            "wait_s": wait_s,
+            "lagged": rollout.lagged,
+            "mean_step_reward": rollout.mean_step_reward,
+            **self._episode_stats(rollout.env_log),
             "losses": losses,
         }
-        return obs, stats
+
+    def _end_iteration(self, stats: dict[str, Any], stop: int) -> None:
+        self._report(stats)
+        if self.out_dir is not None and (self.iteration % self.cfg.save_interval == 0 or self.iteration == stop):
+            self.save()
 
     def _episode_stats(self, env_means: dict[str, float]) -> dict[str, Any]:
         """Means over the last 100 finished episodes and the env's terrain levels (training and play)."""
@@ -306,18 +419,25 @@ class LearnerRunner:
             time.sleep(self.wait_for_envs_s)
             self.env.sync_membership()
 
-    def _sync_membership(self) -> bool:
+    def _membership_changed(self) -> bool:
+        """env.sync_membership(), once before every rollout; True when the buffers must be rebuilt first
+        (servers joined or left, or the last rollout lost columns or was cut short)."""
         changed = bool(self.env.sync_membership())
-        if int(self.env.num_envs) == 0:
-            self._wait_for_envs()
-            changed = True
-        changed = changed or int(self.env.num_envs) != self.num_envs or self._columns_lost
-        if changed:
-            self.num_envs = int(self.env.num_envs)
-            self.alg.storage, self.alg.policy = self._rollout_buffers(self.num_envs)
-            self._columns_lost = False
-            self._reset_episode_tracking()
-        return changed
+        return changed or int(self.env.num_envs) != self.num_envs or self._buffers_stale
+
+    def _sync_membership(self, changed: bool | None = None) -> bool:
+        """Before a rollout: on a membership change (`changed`, when _membership_changed already ran for
+        this rollout), rebuild the storage and the per-env histories/GRU state for the env's envs, waiting
+        while it has none. True: rebuilt, env.reset() is due."""
+        if not (self._membership_changed() if changed is None else changed):
+            return False
+        self._wait_for_envs()
+        self.num_envs = int(self.env.num_envs)
+        self.alg.storage, self.alg.policy = self._storage(self.num_envs), self._inference_policy(self.num_envs)
+        self._rebuild_lagged()
+        self._buffers_stale = False
+        self._reset_episode_tracking()
+        return True
 
     def _reset_env(self) -> TensorDict:
         obs = self.env.reset()
@@ -333,13 +453,19 @@ class LearnerRunner:
                                      symmetric_teacher=teacher_cfg.symmetric_inference)
         return PriorPPO(self.actor, self.critic, storage, policy, self.cfg, self.device)
 
-    def _rollout_buffers(self, num_envs: int) -> tuple[PriorRolloutStorage, InferencePolicy]:
+    def _storage(self, num_envs: int) -> PriorRolloutStorage:
         labels = {TEACHER_ACTIONS: self.dims.num_actions} if self.cfg.algorithm == "distillation" else None
-        storage = PriorRolloutStorage(num_envs, self.cfg.num_steps_per_env, self.dims,
-                                      self.cfg.proprio_history_length, self.cfg.depth_history_length,
-                                      self.actor.estimator.gru_dim, self.cfg.use_depth, device="cpu",
-                                      extra_vectors=labels)
-        return storage, self._inference_policy(num_envs)
+        return PriorRolloutStorage(num_envs, self.cfg.num_steps_per_env, self.dims,
+                                   self.cfg.proprio_history_length, self.cfg.depth_history_length,
+                                   self.actor.estimator.gru_dim, self.cfg.use_depth, device="cpu",
+                                   extra_vectors=labels)
+
+    def _rebuild_lagged(self) -> None:
+        """learner.overlap: the collector's storage pair (the algorithm's storage and one more) and its
+        policy on the lagged copy of the actor (rollouts sample from a plain InferencePolicy)."""
+        if self._lagged is not None:
+            self._lagged.rebuild((self.alg.storage, self._storage(self.num_envs)),
+                                 make_inference_policy(self._lagged.actor, self.num_envs, self.device, self.cfg.precision))
 
     def _inference_policy(self, num_envs: int) -> InferencePolicy:
         # playing acts deterministically: mirror-averaged if the config says so (policy.py)
@@ -427,7 +553,7 @@ class LearnerRunner:
             for name in ("mean_reward", "mean_episode_length", "mean_step_reward"):
                 if math.isfinite(stats[name]):
                     writer.add_scalar(f"train/{name}", stats[name], it)
-            for name in ("steps_per_s", "collection_s", "update_s", "num_envs"):
+            for name in ("steps_per_s", "collection_s", "update_s", "iteration_s", "num_envs"):
                 writer.add_scalar(f"perf/{name}", stats[name], it)
         if self.on_iteration is not None:
             self._call("on_iteration", self.on_iteration, stats)
@@ -442,6 +568,8 @@ class LearnerRunner:
         return self._writer
 
     def close(self) -> None:
+        if self._lagged is not None:
+            self._lagged.close()  # ends the collector thread (a rollout in flight stops at its next step)
         if self._writer is not None:
             self._writer.close()
             self._writer = None

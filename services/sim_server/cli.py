@@ -67,8 +67,8 @@ def run(args: argparse.Namespace) -> int:
     server = SimServer(env, session, server_id, preset=env.cfg.name, max_request_bytes=args.max_request_bytes,
                        episode_rate_hz=args.episode_hz, watched_envs=args.watch)
     server.declare()
-    log.info("sim server %s ready: %d envs, %s threads, preset %s", server_id, env.num_envs,
-             args.threads, env.cfg.name)
+    log.info("sim server %s (instance %s) ready: %d envs, %s threads, preset %s", server_id, server.instance,
+             env.num_envs, args.threads, env.cfg.name)
     print(f"READY {server_id}", flush=True)  # a line for scripts and tests that start us
     try:
         server.serve(stop)

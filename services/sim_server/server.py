@@ -16,6 +16,7 @@ import logging
 import queue
 import threading
 import time
+import uuid
 from typing import Any
 
 import numpy as np
@@ -55,6 +56,9 @@ class SimServer:
         self.env = env
         self.session = session
         self.server_id = keys.check_server_id(server_id)
+        # This process's instance: new at every start, in every info/reset/step reply, so a learner never takes
+        # a restarted server (same id, fresh envs, step counter unset) for the one it joined.
+        self.instance = uuid.uuid4().hex[:16]
         self.preset = preset
         self.request_limits = Limits(max_message_bytes=max_request_bytes, max_array_bytes=max_request_bytes)
         self.episode_period = 1.0 / episode_rate_hz if episode_rate_hz > 0 else float("inf")
@@ -213,12 +217,13 @@ class SimServer:
             depth=self.depth, max_episode_length=int(env.max_episode_length), control_dt=float(env.dt),
             next_step=self.next_step, preset=self.preset,
             max_request_bytes=self.request_limits.max_message_bytes, episode_rate_hz=self.episode_rate_hz,
-            config=cfg.model_dump(mode="json"), terrain=env.terrain_description(), selected=self.selected)
+            config=cfg.model_dump(mode="json"), terrain=env.terrain_description(), selected=self.selected,
+            instance=self.instance)
 
     def reset(self) -> ResetReply:
         obs = self.env.reset()
         self.next_step = 0
-        return ResetReply(self.server_id, 0, obs)
+        return ResetReply(self.server_id, 0, obs, self.instance)
 
     def step(self, request: StepRequest) -> StepReply:
         t0 = time.perf_counter()
@@ -226,7 +231,8 @@ class SimServer:
         sim_s = time.perf_counter() - t0
         self.next_step = request.step + 1
         self.last_log = info.get("log", {})
-        return StepReply(self.server_id, request.step, obs, reward, terminated, truncated, self.last_log, sim_s)
+        return StepReply(self.server_id, request.step, obs, reward, terminated, truncated, self.last_log, sim_s,
+                         self.instance)
 
     # ---- viewer stream -----------------------------------------------------------------------
 

@@ -27,6 +27,7 @@ import zenoh
 
 from prior_common.protocol.codec import ProtocolError, unpack
 from prior_common.protocol.messages import EpisodeFrame, LearnerStatus
+from prior_common.supervision import PortInUseError, check_port_free, describe_port_holder
 
 from .camera import DepthFrustum, FollowCamera
 from .panels import NO_SERVER, Estimates, Panels, status_markdown
@@ -46,7 +47,7 @@ class ViewerOptions:
     """How a ViewerApp serves and renders; the defaults are `prior viewer`'s."""
 
     port: int = 8080
-    host: str = "0.0.0.0"
+    host: str = "127.0.0.1"  # this machine only (SECURITY.md); "0.0.0.0" serves every interface
     max_fps: float = 30.0  # scene updates per second, at most 30
     panel_hz: float = 4.0  # the selected robot's panels and overlays
     plot_hz: float = 2.0
@@ -73,9 +74,17 @@ class ViewerApp:
         self._thread: threading.Thread | None = None
         self._lock = threading.RLock()  # guards the state read by other threads
 
+        # viser would quietly move to the next free port: a taken one is an error naming its holder instead
+        host = options.host or "0.0.0.0"
+        endpoint = f"tcp/{f'[{host}]' if ':' in host else host}:{options.port}"
+        check_port_free(endpoint, hint="stop that process or pass another --port")
         self.server = viser.ViserServer(host=options.host, port=options.port, label="PRIOR viewer",
                                         verbose=options.verbose)
         self.port = self.server.get_port()
+        if options.port and self.port != options.port:  # taken between the check and viser's bind
+            self.server.stop()
+            raise PortInUseError(endpoint, describe_port_holder(options.port),
+                                 "stop that process or pass another --port")
         self.server.scene.set_up_direction("+z")
         # the default HDRI washes light colours out; dimmed, the step edges and risers read clearly
         self.server.scene.configure_environment_map("warehouse", environment_intensity=0.4)

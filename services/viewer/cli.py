@@ -36,7 +36,8 @@ def add_viewer_arguments(p: argparse.ArgumentParser) -> None:
 
     add_zenoh_arguments(p, connect=True)
     p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"HTTP port of the viewer (default {DEFAULT_PORT})")
-    p.add_argument("--host", default="0.0.0.0", help="address to listen on (default all interfaces)")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to listen on (default 127.0.0.1: this machine only; 0.0.0.0: every interface)")
     p.add_argument("--max-fps", type=float, default=30.0, help="scene updates per second at most (≤ 30)")
     p.add_argument("--always-subscribe", action="store_true",
                    help="keep the episode subscription while no browser is connected (default: drop it)")
@@ -84,7 +85,9 @@ def _run_forwarding_signals(argv: list[str]) -> int:
     """Run argv to its end, passing SIGINT/SIGTERM on to it (`prior up` stops its processes on either).
     Started in the background (`nohup prior viewer &`) this process inherits SIGINT ignored, and
     subprocess.call would then outlive a `kill -INT`."""
-    proc = subprocess.Popen(argv)
+    from prior_common.supervision import supervised_popen
+
+    proc = supervised_popen(argv)  # it dies with this process, SIGKILL included
 
     def forward(sig, _frame):
         if proc.poll() is None:
@@ -192,6 +195,12 @@ def spawn_viewer(connect: str | Sequence[str] | None = None, port: int = DEFAULT
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from prior_common.supervision import PortInUseError
+
     p = argparse.ArgumentParser(prog="python -m services.viewer", description="PRIOR live viewer")
     add_viewer_arguments(p)
-    return cmd_viewer(p.parse_args(argv))
+    try:
+        return cmd_viewer(p.parse_args(argv))
+    except PortInUseError as err:  # one line, as `prior viewer` prints it
+        print(f"viewer: error: {err}", file=sys.stderr)
+        return 2

@@ -30,6 +30,10 @@ INFO_RETRY_S = 2.0
 FORGET_AFTER_S = 120.0  # a gone server without frames for this long leaves the server list
 
 
+MAX_ESTIMATE_STREAMS = 64  # m_hat streams kept (one per sim server): a bound against a flood of ids
+MAX_ESTIMATES_BYTES = 256 * 1024  # a larger estimates message is dropped unread
+
+
 @dataclass
 class Latest:
     """The newest payload of one key: bytes, how many arrived so far, when the last did."""
@@ -138,9 +142,17 @@ class StreamHub:
     def _on_estimates(self, sample: zenoh.Sample) -> None:
         server_id = str(sample.key_expr).rsplit("/", 1)[-1]
         data = _bytes(sample)
+        if len(data) > MAX_ESTIMATES_BYTES:  # the learner sends m_hat of a few envs: kilobytes
+            return
         with self._lock:
             old = self._estimates.get(server_id)
             self._estimates[server_id] = Latest(data, old.seq + 1 if old else 1, time.monotonic())
+            if len(self._estimates) > MAX_ESTIMATE_STREAMS:  # ids nobody sends frames for go first, oldest first
+                alive = self.live.ids()
+                stale = sorted(self._estimates, key=lambda s: (s in self._frames or s in alive,
+                                                               self._estimates[s].received))
+                for sid in stale[: len(self._estimates) - MAX_ESTIMATE_STREAMS]:
+                    self._estimates.pop(sid, None)
 
     # ---- episode subscription (declared only while someone watches) ----------------------------
 
@@ -174,6 +186,9 @@ class StreamHub:
                 self._estimates.pop(sid, None)
                 self._infos.pop(sid, None)
                 self._membership_seq += 1
+            for sid in [s for s, e in self._estimates.items() if s not in alive and s not in self._frames
+                        and now - e.received > forget_after_s]:
+                self._estimates.pop(sid, None)
             for sid in [s for s, i in self._infos.items() if s not in alive and s not in self._frames
                         and now - i.fetched > forget_after_s]:
                 self._infos.pop(sid, None)

@@ -105,3 +105,104 @@ def test_up_play_walks_the_shipped_policy_without_training(tmp_path):
     assert statuses and statuses[-1]["iteration"] == record["iteration"] and statuses[-1]["steps_per_s"] > 0
     assert statuses[-1]["mode"] == "play"
     assert statuses[-1]["steps_per_s"] <= 4 * 50 * 1.3  # paced to real time (4 envs at 50 Hz), not racing
+
+
+# ---- supervision: SIGTERM, SIGKILL, what listens -------------------------------------------------------------
+
+SMALL_UP = [sys.executable, "-m", "prior_cli", "up", "--workers", "1", "--envs", "4", "--preset", "cpu-small",
+            "--set", "sensors.depth.enabled=false", "--set", "learner.use_depth=false"]
+GRACE_S = 8.0  # prior up's --stop-grace: SIGINT, then SIGKILL after it
+# up itself is done with its processes within the grace and the reaping; its own exit, and the children's
+# clean exits, are slow only when a nice-19 test gets ~10 % of a core beside a training run
+STOP_BOUND_S = GRACE_S + 2.0
+EXIT_BOUND_S = 40.0
+
+
+def alive(pid: int) -> bool:
+    try:
+        state = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def start_up(tmp_path, name: str, endpoint: str, web_port: int) -> subprocess.Popen:
+    return subprocess.Popen([*SMALL_UP, "--out", str(tmp_path / name), "--listen", endpoint,
+                             "--viewer-port", str(web_port)], cwd=REPO, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+
+
+def wait_children(proc: subprocess.Popen, endpoint: str, count: int, timeout_s: float = 240) -> list[int]:
+    """Until `prior up` has its `count` children and its router answers; their pids."""
+    from prior_common.supervision import child_pids
+
+    deadline = time.time() + timeout_s
+    while time.time() < deadline and proc.poll() is None:
+        kids = child_pids(proc.pid)
+        if len(kids) >= count:
+            try:
+                open_session("client", connect=endpoint, connect_timeout_s=1.0).close()
+                return kids
+            except zenoh.ZError:
+                pass
+        time.sleep(0.5)
+    raise AssertionError(f"prior up did not start its {count} processes (exit {proc.poll()})")
+
+
+def free_port() -> int:
+    return int(free_endpoint().rsplit(":", 1)[1])
+
+
+def test_sigterm_stops_every_child_within_the_bound_and_a_second_up_survives_nothing_after_sigkill(tmp_path):
+    """What docker stop, systemd and supervisors send: SIGTERM stops the learner, the sim server and the viewer
+    within --stop-grace (then SIGKILL) and frees the port; a second `prior up` on the same port starts; SIGKILL
+    of that one leaves none of its children alive (PR_SET_PDEATHSIG). While it runs, everything `prior up` and
+    its children listen on is loopback, the viewer's port included."""
+    from prior_common.supervision import check_port_free, child_pids, listening_sockets
+
+    endpoint, web = free_endpoint(), free_port()
+    procs = []
+    try:
+        up = start_up(tmp_path, "first", endpoint, web)
+        procs.append(up)
+        kids = wait_children(up, endpoint, count=3)  # learner, sim server, viewer
+        deadline = time.time() + 240  # until the viewer listens too
+        while time.time() < deadline and not any(p == web for _, _, p in listening_sockets([up.pid, *kids])):
+            time.sleep(0.5)
+        sockets = listening_sockets([up.pid, *child_pids(up.pid)], udp=True)  # TCP listeners, unconnected UDP
+        assert {p for _, _, p in sockets} >= {int(endpoint.rsplit(":", 1)[1]), web}, sockets
+        assert all(addr in ("127.0.0.1", "::1") for _, addr, _ in sockets), f"listening beyond loopback: {sockets}"
+
+        t0 = time.monotonic()
+        up.send_signal(signal.SIGTERM)
+        out, _ = up.communicate(timeout=60)
+        while any(alive(k) for k in kids) and time.monotonic() - t0 < 60:
+            time.sleep(0.1)
+        took = time.monotonic() - t0
+        print(f"SIGTERM of prior up: it and its {len(kids)} processes gone in {took:.1f} s; its output ends:\n"
+              + "\n".join(out.splitlines()[-15:]))
+        assert up.returncode == 128 + signal.SIGTERM, out[-3000:]
+        assert not [k for k in kids if alive(k)], f"left running after SIGTERM: {kids}"
+        stopped = [float(line.split()[3]) for line in out.splitlines() if line.startswith("[up] stopped in")]
+        assert stopped and stopped[0] < STOP_BOUND_S, out[-3000:]  # every child gone within the grace
+        assert took < EXIT_BOUND_S, f"prior up took {took:.1f} s to exit"
+        check_port_free(endpoint)  # the port is free again (raises if not)
+
+        second = start_up(tmp_path, "second", endpoint, web)
+        procs.append(second)
+        kids = wait_children(second, endpoint, count=3)
+        time.sleep(2.0)  # well into their startup
+        kids = child_pids(second.pid)
+        t0 = time.monotonic()
+        second.kill()
+        second.wait(timeout=10)
+        while any(alive(k) for k in kids) and time.monotonic() - t0 < 15:
+            time.sleep(0.1)
+        print(f"SIGKILL of prior up: its {len(kids)} processes gone in {time.monotonic() - t0:.1f} s")
+        assert not [k for k in kids if alive(k)], f"orphans after SIGKILL: {kids}"
+    finally:
+        for p in procs:
+            try:
+                os.killpg(p.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass

@@ -6,7 +6,7 @@ from tensordict import TensorDict
 
 from prior_common.config.learner import LearnerConfig
 from services.learner.models.actor_critic import PriorActor, PriorCritic
-from services.learner.models.estimator import NEXT_PROPRIO, NEXT_VALID
+from services.learner.models.estimator import NEXT_PROPRIO, NEXT_VALID, DepthEncoder, distinct_stacks
 from services.learner.models.obs_layout import ObsDims
 from services.learner.serving.policy import InferencePolicy, autocast_context
 from tests.learner.helpers import collect, small_config, small_runner
@@ -174,3 +174,42 @@ def test_bf16_matches_fp32_within_tolerance():
     for name in t32:
         assert abs(t16[name].item() - t32[name].item()) <= BF16_LOSS_RTOL * abs(t32[name].item()), name
     assert (v16 - v32).abs().max() < 0.05 and (lp16 - lp32).abs().max() < 0.05
+
+
+def _repeating_columns(steps: int, columns: int, seed: int = 0) -> torch.Tensor:
+    """Depth stacks (T, n, 2, 36, 64) of a 30 Hz camera under 50 Hz control: a stack repeats the step
+    before's at 2 of every 5 steps (phase shifted per column)."""
+    g = torch.Generator().manual_seed(seed)
+    x = torch.rand(steps, columns, 2, 36, 64, generator=g)
+    for c in range(columns):
+        for t in range(1, steps):
+            if (t + c) % 5 in (1, 3):
+                x[t, c] = x[t - 1, c]
+    return x
+
+
+def test_distinct_stacks_point_every_step_at_its_stack():
+    x = _repeating_columns(10, 3)
+    new, source = distinct_stacks(x)
+    assert new[0].all() and 0.5 < new.float().mean() < 0.75
+    assert torch.equal(x[new][source], x)
+
+
+def test_depth_encoder_encodes_each_distinct_stack_once_with_the_same_features_and_gradients():
+    encoder = DepthEncoder((36, 64), 2, small_config())
+    x = _repeating_columns(24, 8)
+    seen: list[int] = []
+    handle = encoder.cnn.register_forward_hook(lambda module, args, out: seen.append(args[0].shape[0]))
+    deduplicated = encoder(x)
+    handle.remove()
+    assert seen == [int(distinct_stacks(x)[0].sum())] and seen[0] < 0.7 * 24 * 8
+    reference = encoder._encode(x.reshape(-1, 2, 36, 64)).reshape(24, 8, -1)  # every stack encoded
+    assert torch.allclose(deduplicated, reference, atol=1e-5)
+    weights = torch.randn_like(reference)
+    grads = []
+    for features in (deduplicated, reference):
+        encoder.zero_grad()
+        (features * weights).sum().backward(retain_graph=True)
+        grads.append([p.grad.clone() for p in encoder.parameters()])
+    for fast, slow in zip(*grads):  # equal up to fp32 summation order
+        assert (fast - slow).norm() <= 1e-4 * slow.norm()

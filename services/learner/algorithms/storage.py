@@ -102,16 +102,23 @@ class PriorRolloutStorage(RolloutStorage):
 
     def clear(self) -> None:
         """Start the next rollout, carrying the last H - 1 frames and the episode starts over."""
+        self.continue_from(self)
+
+    def continue_from(self, previous: PriorRolloutStorage) -> None:
+        """Start a rollout that follows `previous` (a full storage of the same envs, possibly this one):
+        its last H - 1 frames and episode starts carry over. learner.overlap writes two storages in
+        turn this way (runner.py); clear() is continue_from(self)."""
         steps = self.num_transitions_per_env
-        if self.step == steps:
-            starts = self.episode_starts()
+        if previous.step == steps:
+            starts = previous.episode_starts()
             longest_prefix = max(self.proprio_history_length - 1, self.depth_prefix)
-            last_done = self.dones[-1, :, 0].bool()
+            last_done = previous.dones[-1, :, 0].bool()
             carried = (starts[-1] - steps).clamp_min(-longest_prefix)
             self.episode_start_carry = torch.where(last_done, torch.zeros_like(carried), carried)
-            for frames in (self.proprio_frames, self.depth_frames):
-                if frames is not None and frames.shape[0] > steps:
-                    frames[: frames.shape[0] - steps] = frames[steps:].clone()
+            for frames, source in ((self.proprio_frames, previous.proprio_frames),
+                                   (self.depth_frames, previous.depth_frames)):
+                if frames is not None and source is not None and frames.shape[0] > steps:
+                    frames[: frames.shape[0] - steps] = source[steps:].clone()
         super().clear()
 
     def keep_columns(self, columns: torch.Tensor) -> None:
@@ -174,7 +181,8 @@ class PriorRolloutStorage(RolloutStorage):
         obs[PROPRIO] = self.proprio_frames[self.proprio_history_length - 1:, columns]
         if depth_index is not None:
             assert self.depth_frames is not None
-            obs[DEPTH_HISTORY] = gather_history(self.depth_frames, depth_index, columns).float()
+            # kept in the storage's fp16: the depth encoder converts only the distinct stacks it encodes
+            obs[DEPTH_HISTORY] = gather_history(self.depth_frames, depth_index, columns)
         hidden = self.initial_hidden[:, columns]
         assert self.distribution_params is not None
         return RolloutStorage.Batch(

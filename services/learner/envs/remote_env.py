@@ -7,6 +7,14 @@ dies during a rollout (liveliness DELETE, step timeout, error or bad reply) is d
 with a log line: its columns read zero observations, zero reward and no done, and
 `valid_mask` is False for them until the next sync, so none of its rollout enters an update.
 
+A server restarted with the same id is a new server: every reply names the answering process
+(`instance`), and a member whose liveliness token went since it joined (even if it is back) is dropped
+and joined again, reset, at the next sync. Replies are checked before they reach the learner: a reply
+with NaN/Inf or a value beyond `obs_limit` in its observations or rewards leaves that server's columns
+out of the rollout (valid_mask False, zeros handed on, `bad_replies[id]` counts it); after
+`max_bad_replies` such replies in a row the server is dropped and refused until it restarts. Actions
+that are not finite are refused before they are sent (NonFiniteActions, naming the server and env).
+
 Observations are a TensorDict with the env's keys, float32, batch [num_envs] (depth decoded
 from uint16 mm back to the env's [0, 1]), exactly like LocalVecEnv.
 """
@@ -43,10 +51,19 @@ from services.learner.envs.local_env import log_scalars, obs_to_tensordict
 log = logging.getLogger("prior.learner.remote_env")
 
 REPLY_LIMITS = Limits(max_message_bytes=512 * 1024 * 1024, max_array_bytes=512 * 1024 * 1024)
+# |value| above this in a reply's observations or rewards marks the reply bad. The env's observations are
+# normalised or physical (joint speeds below the divergence threshold env.termination.max_qvel, 1e3; a diverged
+# env is reset by its server before it is observed): anything larger is a blown-up sim that slipped through.
+OBS_LIMIT = 1e4
+MAX_BAD_REPLIES = 3  # bad replies in a row after which a server is dropped and refused until it restarts
 
 
 class ServerFailure(Exception):
     """A server that did not answer a request properly (timeout, error reply, bad reply)."""
+
+
+class NonFiniteActions(ValueError):
+    """The learner's actions hold NaN or Inf: refused before they are sent (every server would refuse them)."""
 
 
 @dataclass(eq=False)
@@ -59,6 +76,12 @@ class Member:
     next_step: int = 0
     alive: bool = True
     obs: dict[str, np.ndarray] = field(default_factory=dict)  # latest observations
+    departures: int = 0  # LiveServers.departures(server_id) when it joined: a larger count means it left since
+    bad_streak: int = 0  # replies in a row with non-finite or out-of-range values
+
+    @property
+    def instance(self) -> str:
+        return self.info.instance
 
     @property
     def num_envs(self) -> int:
@@ -82,6 +105,7 @@ class TransportStats:
     bytes_sent: int = 0
     bytes_received: int = 0
     env_steps: int = 0  # sum over steps of the live envs
+    bad_replies: int = 0  # step replies left out for non-finite or out-of-range values
 
     def transport_s(self) -> float:
         """Time spent in serialisation and transport: step() time not covered by simulation."""
@@ -91,19 +115,26 @@ class TransportStats:
 class RemoteVecEnv(ElasticVecEnv):
     def __init__(self, session: zenoh.Session, device: str | torch.device = "cpu", *, step_timeout_s: float = 10.0,
                  request_timeout_s: float = 30.0, min_servers: int = 0, wait_for_servers_s: float = 0.0,
-                 reply_limits: Limits = REPLY_LIMITS, preset: str | None = None):
+                 reply_limits: Limits = REPLY_LIMITS, preset: str | None = None, obs_limit: float = OBS_LIMIT,
+                 max_bad_replies: int = MAX_BAD_REPLIES):
         """session: an open Zenoh session (the learner's router session or a client).
         step_timeout_s: a server that takes longer to answer a step is dropped.
         request_timeout_s: the same for info and reset (they carry the terrain and first obs).
         min_servers / wait_for_servers_s: wait up to this long for that many servers before the
         first sync (the training loop also waits while num_envs is 0).
-        preset: the learner's preset name; a server that runs another one is refused, by name."""
+        preset: the learner's preset name; a server that runs another one is refused, by name.
+        obs_limit: a reply with an observation or reward beyond ±this (or NaN/Inf) is bad: its columns are left
+        out of the rollout; max_bad_replies: after this many bad replies in a row the server is dropped and
+        refused until it restarts (its liveliness token goes)."""
         self.preset = preset
         self.session = session
         self.device = torch.device(device)
         self.step_timeout_s = step_timeout_s
         self.request_timeout_s = request_timeout_s
         self.reply_limits = reply_limits
+        self.obs_limit = float(obs_limit)
+        self.max_bad_replies = int(max_bad_replies)
+        self.bad_replies: dict[str, int] = {}  # server id -> step replies left out for bad values, ever
         self.num_actions = NUM_ACTIONS
         self.num_envs = 0
         self.max_episode_length = 1
@@ -130,15 +161,17 @@ class RemoteVecEnv(ElasticVecEnv):
                 self._refused.discard(server_id)
 
     def live_servers(self, timeout_s: float = 2.0) -> set[str]:
-        """Ids of the servers whose liveliness token is alive now."""
-        return self._live.query(timeout_s)
+        """Ids of the servers whose liveliness token is alive now: those a liveliness query finds, and those the
+        liveliness subscriber heard appear and not go. The query alone is not enough: through a router in
+        another process (`prior router`, `--connect`) about one query in thirty comes back empty at once while
+        every token is alive, and a sync that believed it would drop every server."""
+        return self._live.query(timeout_s) | self._live.ids()
 
     def sync_membership(self) -> bool:
         """Apply membership changes (call at an iteration boundary). Returns True when the set of
         servers changed or a member was dropped since the last sync (it may rejoin at once, reset,
         when it is still alive); then num_envs and the column layout may differ and reset() is due."""
         before = [m.server_id for m in self.members]
-        dropped = {m.server_id for m in self.members if not m.alive}
         live = self.live_servers()
         self._live.take_left()  # the sync sees them gone itself
         with self._lock:
@@ -146,6 +179,10 @@ class RemoteVecEnv(ElasticVecEnv):
         for m in self.members:
             if m.alive and m.server_id not in live:
                 self._drop(m, "its liveliness token is gone")
+            elif m.alive and self._live.departures(m.server_id) != m.departures:
+                self._drop(m, "its liveliness token went and came back (restarted with the same id, or its link "
+                              "broke): joining it again as a new server")
+        dropped = {m.server_id for m in self.members if not m.alive}  # in the rollout or just now
         self.members = [m for m in self.members if m.alive]
         current = {m.server_id for m in self.members}
         joiners = sorted(live - current - refused)
@@ -177,7 +214,7 @@ class RemoteVecEnv(ElasticVecEnv):
                     with self._lock:
                         self._refused.add(sid)
                 continue
-            candidates.append(Member(sid, info))
+            candidates.append(Member(sid, info, departures=self._live.departures(sid)))
         resets = self._reset_members(candidates)
         return [m for m, ok in zip(candidates, resets) if ok]
 
@@ -224,6 +261,40 @@ class RemoteVecEnv(ElasticVecEnv):
         for m in self.members:
             if m.alive and m.server_id in left:
                 self._drop(m, "its liveliness token was withdrawn")
+            elif m.alive and self._live.departures(m.server_id) != m.departures:
+                self._drop(m, "its liveliness token went and came back (restarted with the same id, or its link "
+                              "broke)")
+
+    def _refuse(self, member: Member, reason: str) -> None:
+        """Drop `member` and leave it out of every sync until its liveliness token goes (it restarts)."""
+        with self._lock:
+            self._refused.add(member.server_id)
+        self._drop(member, f"{reason}; refused until it restarts")
+
+    def _check_instance(self, member: Member, instance: str) -> None:
+        if member.instance and instance != member.instance:
+            raise ServerFailure(f"answered by instance {instance or '(none)'}, not {member.instance} that joined: "
+                                "the server restarted with the same id")
+
+    def _bad_values(self, member: Member, obs: dict[str, np.ndarray], reward: np.ndarray | None = None
+                    ) -> str | None:
+        """None when every observation and reward is finite and within ±obs_limit, else what is wrong first
+        (the key, the env and the value). Keys sent as integers (depth in uint16 mm) cannot be wrong."""
+        spec = member.info.observation_spec
+        arrays = [(f"obs.{name}", value) for name, value in obs.items()
+                  if name not in spec or spec[name].wire_dtype.startswith("float")]
+        if reward is not None:
+            arrays.append(("reward", reward))
+        for name, value in arrays:
+            if value.size == 0 or float(np.abs(value).max()) <= self.obs_limit:  # NaN fails the comparison
+                continue
+            bad = ~np.isfinite(value) | (np.abs(np.nan_to_num(value)) > self.obs_limit)
+            where = tuple(int(i) for i in np.argwhere(bad)[0])
+            envs = int(np.unique(np.argwhere(bad)[:, 0]).size)
+            what = "not finite" if not np.isfinite(value[where]) else f"beyond ±{self.obs_limit:g}"
+            return (f"{name}[{', '.join(map(str, where))}] = {float(value[where])!r} is {what} "
+                    f"({int(bad.sum())} value(s) in {envs} env(s))")
+        return None
 
     # ---- requests --------------------------------------------------------------------------
 
@@ -250,6 +321,8 @@ class RemoteVecEnv(ElasticVecEnv):
             raise result
         if result.ok is None:
             raw = result.err.payload.to_bytes()
+            if raw == b"Timeout":  # Zenoh's own error reply when a query times out
+                raise ServerFailure("no reply in time (timed out: a slow, frozen or overloaded server)")
             try:
                 error = ErrorReply.from_wire(unpack(raw))
             except ProtocolError:
@@ -270,6 +343,10 @@ class RemoteVecEnv(ElasticVecEnv):
             try:
                 reply = ResetReply.from_wire(self._unpack_reply(m.server_id, result), spec=m.info.observation_spec,
                                              num_envs=m.num_envs, depth=m.info.depth, limits=self.reply_limits)
+                self._check_instance(m, reply.instance)
+                problem = self._bad_values(m, reply.obs)
+                if problem is not None:
+                    raise ServerFailure(f"its first observations are bad: {problem}")
             except (ServerFailure, ProtocolError) as e:
                 if m in self.members:
                     self._drop(m, f"reset failed: {e}")
@@ -300,6 +377,7 @@ class RemoteVecEnv(ElasticVecEnv):
         if a.shape != (self.num_envs, self.num_actions):
             raise ValueError(f"actions must be ({self.num_envs}, {self.num_actions}), got {tuple(a.shape)}")
         live = [m for m in self.members if m.alive]
+        self._check_actions(a, live)
         requests = [(keys.sim_step(m.server_id), pack(StepRequest(m.next_step, a[m.columns]).to_wire())) for m in live]
         handlers = self._send_all(requests, self.step_timeout_s)  # every server steps at once
         t_sent = time.perf_counter()
@@ -316,17 +394,23 @@ class RemoteVecEnv(ElasticVecEnv):
             try:
                 reply = StepReply.from_wire(self._unpack_reply(m.server_id, result), spec=m.info.observation_spec,
                                             num_envs=m.num_envs, depth=m.info.depth, limits=self.reply_limits)
+                self._check_instance(m, reply.instance)
                 if reply.step != m.next_step:
                     raise ServerFailure(f"reply for step {reply.step}, expected {m.next_step}")
             except (ServerFailure, ProtocolError) as e:
                 self._drop(m, f"step {m.next_step} failed: {e}")
                 continue
             m.next_step += 1
-            m.obs = reply.obs
             cols = m.columns
+            slowest = max(slowest, reply.sim_s)
+            problem = self._bad_values(m, reply.obs, reply.reward)
+            if problem is not None:  # NaN/Inf or a blown-up value: none of it reaches the learner
+                self._bad_reply(m, problem)
+                continue
+            m.bad_streak = 0
+            m.obs = reply.obs
             reward[cols], terminated[cols], truncated[cols] = reply.reward, reply.terminated, reply.truncated
             logs.append((m.num_envs, reply.log))
-            slowest = max(slowest, reply.sim_s)
 
         obs = self._gather_obs()
         dones = terminated | truncated
@@ -345,6 +429,40 @@ class RemoteVecEnv(ElasticVecEnv):
         s.server_sim_s += slowest
         s.env_steps += sum(m.num_envs for m in live if m.alive)
         return (obs, torch.from_numpy(reward).to(self.device), dones_t, extras)
+
+    def _bad_reply(self, m: Member, problem: str) -> None:
+        """A step reply with bad values: its columns are invalid for this rollout and read as a dropped
+        member's (zeros, no done); after max_bad_replies in a row the server is dropped and refused until it
+        restarts."""
+        m.bad_streak += 1
+        self.bad_replies[m.server_id] = self.bad_replies.get(m.server_id, 0) + 1
+        self.stats.bad_replies += 1
+        m.obs = {}  # zeros in _gather_obs, as for a dropped member
+        self.valid_mask[m.columns] = False
+        reason = f"{m.bad_streak} step replies in a row with bad values (last, step {m.next_step - 1}: {problem})"
+        if m.bad_streak >= self.max_bad_replies:
+            self._refuse(m, reason)
+        elif m.bad_streak == 1:
+            log.warning("sim server %s: step %d reply left out: %s; its %d envs are out of this rollout (%d bad "
+                        "replies in total; dropped after %d in a row)", m.server_id, m.next_step - 1, problem,
+                        m.num_envs, self.bad_replies[m.server_id], self.max_bad_replies)
+
+    def _check_actions(self, a: np.ndarray, live: list[Member]) -> None:
+        """NonFiniteActions when an action for a live member is NaN/Inf (a dead member's columns are not sent)."""
+        if np.isfinite(a).all():
+            return
+        sent = np.zeros(len(a), bool)
+        for m in live:
+            sent[m.columns] = True
+        bad = ~np.isfinite(a) & sent[:, None]
+        if not bad.any():
+            return
+        col, joint = (int(i) for i in np.argwhere(bad)[0])
+        owner = next(m for m in live if m.start <= col < m.start + m.num_envs)
+        raise NonFiniteActions(f"the learner's actions hold NaN/Inf: {int(bad.sum())} value(s) in "
+                               f"{int(bad.any(axis=1).sum())} env(s), first actions[{col}, {joint}] = "
+                               f"{float(a[col, joint])!r} (sim server {owner.server_id}, its env {col - owner.start}): "
+                               "the policy diverged; nothing was sent")
 
     def _gather_obs(self) -> TensorDict:
         """The members' latest observations side by side; zeros for dropped members."""

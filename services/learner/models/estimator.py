@@ -50,10 +50,37 @@ class DepthEncoder(nn.Module):
                                      resolve_nn_activation(cfg.activation))
 
     def forward(self, depth_history: torch.Tensor) -> torch.Tensor:
+        """Features (..., F) of stacks (..., H2, H, W); rollout columns (T, n, H2, H, W) are encoded once
+        per distinct stack (`distinct_stacks`)."""
+        if depth_history.dim() == 5 and depth_history.shape[0] > 1:
+            new, source = distinct_stacks(depth_history)
+            return self._encode(depth_history[new])[source]
         lead = depth_history.shape[:-3]
+        return self._encode(depth_history.reshape(-1, *depth_history.shape[-3:])).reshape(*lead, -1)
+
+    def _encode(self, stacks: torch.Tensor) -> torch.Tensor:
+        """Stacks (B, H2, H, W) in any float dtype (the update's come in the storage's fp16)."""
         # channels_last: oneDNN's convolutions run ~2x faster forward and backward in that layout here
-        x = depth_history.reshape(-1, *depth_history.shape[-3:]).contiguous(memory_format=torch.channels_last)
-        return self.project(self.cnn(x)).reshape(*lead, -1)
+        x = stacks.to(self.project[0].weight.dtype).contiguous(memory_format=torch.channels_last)
+        return self.project(self.cnn(x))
+
+
+def distinct_stacks(columns: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Which stacks of rollout columns (T, n, ...) to encode, and where each step's features come from.
+
+    A 30 Hz camera under 50 Hz control renews the frame at 3 of every 5 steps, so 2 in 5 stacks equal
+    the step before's bit for bit (the storage stacks distinct frames, history.py): encoding only the
+    new ones costs ~0.6 of the CNN, forward and backward, with the same features and gradients.
+    Returns `new` (T, n) bool (the first step of every column counts as new) and `source` (T, n), the
+    index into `columns[new]` (row-major order) of the stack each step uses.
+    """
+    same = (columns[1:] == columns[:-1]).flatten(2).all(dim=-1)
+    new = torch.cat([torch.ones_like(same[:1]), ~same], dim=0)
+    rank = torch.cumsum(new.reshape(-1), dim=0).reshape(new.shape) - 1
+    # rank grows with (t, column) in row-major order, so a running max over time carries each column's
+    # latest new stack forward
+    source = torch.cummax(torch.where(new, rank, torch.full_like(rank, -1)), dim=0).values
+    return new, source
 
 
 class StateEstimator(nn.Module):

@@ -307,7 +307,10 @@ class BatchingServer:
     # ---- the worker ----------------------------------------------------------------------------------
     def _work(self) -> None:
         while not self._stop.is_set():
-            calls = self._collect()
+            try:
+                calls = self._collect()
+            except Exception:  # noqa: BLE001 - the calls it held were answered by _decode; keep serving
+                calls = []
             if calls:
                 try:
                     self._run_batch(calls)
@@ -382,6 +385,9 @@ class BatchingServer:
             return call.request
         except ProtocolError as err:
             self._reply_error(call, err)
+            return None
+        except Exception as err:  # noqa: BLE001 - a validator's own failure must not end the worker
+            self._reply_error(call, ProtocolError(f"invalid request ({type(err).__name__})", code="invalid"))
             return None
 
     def _admit(self, request: ActRequest):

@@ -29,10 +29,13 @@ from services.learner.models.history import FrameHistory
 from services.learner.models.mirror import Mirror
 from services.learner.models.obs_layout import DEPTH, DEPTH_HISTORY, PHASE, PROPRIO, PROPRIO_HISTORY
 from services.learner.algorithms.storage import DEPTH_STORAGE_DTYPE
+from services.learner.precision import resolve_precision
 
 
 def autocast_context(device: torch.device | str, precision: str):
-    """torch.autocast(bfloat16) for "bf16", a no-op for "fp32"."""
+    """torch.autocast(bfloat16) for "bf16", a no-op for "fp32"; "auto" as resolve_precision decides."""
+    if precision == "auto":
+        precision = resolve_precision(precision, device)
     if precision == "bf16":
         return torch.autocast(device_type=torch.device(device).type, dtype=torch.bfloat16)
     return nullcontext()
@@ -44,7 +47,7 @@ class InferencePolicy:
         self.actor = actor
         self.num_envs = num_envs
         self.device = torch.device(device)
-        self.precision = precision
+        self.precision = resolve_precision(precision, self.device) if precision == "auto" else precision
         dims, estimator = actor.dims, actor.estimator
         self.proprio_history = FrameHistory(num_envs, estimator.proprio_history_length, (dims.proprio,),
                                             device=self.device)
