@@ -27,8 +27,11 @@ def test_shipped_config_matches_its_preset(name):
     """Loaded through today's schema, the config it was trained with is its preset's. (A field added
     after shipping takes its default, which must be the behaviour the policy was trained with.)"""
     ckpt = load_checkpoint(resolve_checkpoint(name))  # weights_only=True inside
-    config = config_from_dict(json.loads(ckpt["config"]), f"shipped {name}")
-    assert config.model_dump() == load_preset(name).model_dump()
+    config = config_from_dict(json.loads(ckpt["config"]), f"shipped {name}").model_dump()
+    preset = load_preset(name).model_dump()
+    # precision is the hardware's choice (auto), not the preset's: a run records what it resolved to
+    assert config["learner"].pop("precision") in ("fp32", "bf16") and preset["learner"].pop("precision") == "auto"
+    assert config == preset
 
 
 @pytest.mark.parametrize("name", SHIPPED)

@@ -81,6 +81,7 @@ def test_the_size_limit_and_the_shipped_policies_load(bad_files):
         load_checkpoint(bad_files["empty"].parent / "absent.pt")
 
 
+@pytest.mark.slow  # three `prior eval` processes (torch, MuJoCo): 17 s, 65 s beside a training run
 def test_prior_eval_on_foreign_or_damaged_files_prints_one_line(bad_files):
     kinds = ("passwd", "truncated", "foreign_zip")
     procs = {k: subprocess.Popen([sys.executable, "-m", "prior_cli", "eval", "--checkpoint", str(bad_files[k])],
