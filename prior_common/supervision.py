@@ -155,18 +155,18 @@ def parse_endpoint(endpoint: str) -> tuple[str, str, int]:
     return m.group("proto") or "tcp", m.group("host"), int(m.group("port"))
 
 
+def _socket_rows(table: str) -> list[list[str]]:
+    """The fields of each socket of a /proc/net table (local address, remote, state, ..., inode at 9)."""
+    try:
+        lines = Path(table).read_text().splitlines()[1:]
+    except OSError:
+        return []
+    return [f for f in (line.split() for line in lines) if len(f) > 9]
+
+
 def _listening_inodes(port: int) -> list[int]:
-    inodes = []
-    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
-        try:
-            lines = Path(table).read_text().splitlines()[1:]
-        except OSError:
-            continue
-        for line in lines:
-            f = line.split()
-            if len(f) > 9 and f[3] == "0A" and int(f[1].rsplit(":", 1)[1], 16) == port:
-                inodes.append(int(f[9]))
-    return inodes
+    return [int(f[9]) for table in ("/proc/net/tcp", "/proc/net/tcp6") for f in _socket_rows(table)
+            if f[3] == "0A" and int(f[1].rsplit(":", 1)[1], 16) == port]
 
 
 def _pids_of_inodes(inodes: list[int]) -> list[int]:
@@ -267,14 +267,7 @@ def listening_sockets(pids: Sequence[int], udp: bool = False) -> list[tuple[int,
         tables += [("/proc/net/udp", 4, None), ("/proc/net/udp6", 16, None)]
     by_inode: dict[int, tuple[str, int]] = {}
     for table, width, state in tables:
-        try:
-            lines = Path(table).read_text().splitlines()[1:]
-        except OSError:
-            continue
-        for line in lines:
-            f = line.split()
-            if len(f) <= 9:
-                continue
+        for f in _socket_rows(table):
             remote_port = int(f[2].rsplit(":", 1)[1], 16)
             if (state is not None and f[3] != state) or (state is None and remote_port != 0):
                 continue

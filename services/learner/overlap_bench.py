@@ -8,7 +8,11 @@ Two measurements, each arm the same LearnerRunner on the same env (fresh runner 
              envs whose step sleeps `--remote-step-ms` (no CPU here; default: the local servers'
              measured reply wait per step in turn), so only the learner's own work competes.
 Per arm, medians over the steady iterations (the first of each run left out, and with overlap also
-the last, which has no collection beside it): iteration_s, collection_s, update_s, wait_s.
+the last, which has no collection beside it): iteration_s, collection_s, update_s, wait_s (with
+overlap: the wait for the collection once the update was done); per iteration of all runs: wall
+time (first iterations and runner set-up included), CPU seconds of the learner process, of its updates
+(in turn) and of the sim servers; round_ratios: in turn / overlap per round (the load of a shared
+machine moves both arms of a round alike).
 The model: in turn  t = c + u;  overlapped  t = max(c, u) + o, with c and u the in-turn collection
 and update times; o (the overhead: contention for the cores, the GIL, the weight copy, the membership
 sync) is what the measurement leaves over max(c, u).
@@ -109,9 +113,10 @@ def _compare(name: str, env: Any, learner_cfg: Any, iterations: int, rounds: int
                                  for q in (10, 90)],
             wall_s_per_iteration=round(sum(a["wall_s"] for a in runs) / count, 3),
             learner_cpu_s_per_iteration=round(sum(a["learner_cpu_s"] for a in runs) / count, 3),
-            **({} if overlap else {"update_cpu_s_per_iteration": round(sum(a["update_cpu_s"] for a in runs) / count, 3)}),
             server_cpu_s_per_iteration=round(sum(a["server_cpu_s"] for a in runs) / count, 3),
             steady_iterations=len(steady))
+        if not overlap:  # in turn nothing runs beside the update: the process's CPU inside it is the update's
+            result[arm_name]["update_cpu_s_per_iteration"] = round(sum(a["update_cpu_s"] for a in runs) / count, 3)
     result["round_ratios"] = [round(_median([s["iteration_s"] for s in a["steady"]])
                                     / _median([s["iteration_s"] for s in b["steady"]]), 3)
                               for a, b in zip(arms[False], arms[True])]

@@ -464,8 +464,8 @@ class LearnerRunner:
         """learner.overlap: the collector's storage pair (the algorithm's storage and one more) and its
         policy on the lagged copy of the actor (rollouts sample from a plain InferencePolicy)."""
         if self._lagged is not None:
-            self._lagged.rebuild((self.alg.storage, self._storage(self.num_envs)),
-                                 make_inference_policy(self._lagged.actor, self.num_envs, self.device, self.cfg.precision))
+            policy = make_inference_policy(self._lagged.actor, self.num_envs, self.device, self.cfg.precision)
+            self._lagged.rebuild((self.alg.storage, self._storage(self.num_envs)), policy)
 
     def _inference_policy(self, num_envs: int) -> InferencePolicy:
         # playing acts deterministically: mirror-averaged if the config says so (policy.py)

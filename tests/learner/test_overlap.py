@@ -258,7 +258,6 @@ def test_distillation_with_overlap(tmp_path):
 @pytest.mark.slow  # real sim-server processes
 def test_overlap_over_real_sim_servers_with_a_crash_in_a_background_rollout(tmp_path):
     from prior_common.config import load_preset
-    from services.learner.envs.remote_env import RemoteVecEnv
     from tests.integration.test_service_training import SERVER_EXTRA, KillOnStep
     from tests.sim_server.processes import LoopbackRouter, live_ids, start_servers, wait_until
 
