@@ -112,7 +112,7 @@ def cmd_learner(args: argparse.Namespace) -> int:
             if "obs_dims" in ckpt and ObsDims.from_json(ckpt["obs_dims"]) != runner.dims:
                 raise SystemExit(f"[learner] {name} was trained on observations {ckpt['obs_dims']}, the sim servers "
                                  f"give {runner.dims.to_json()}: run them with that policy's preset")
-            runner.alg.load(ckpt, {"actor": True, "critic": True}, strict=True)
+            runner.load_weights(name, ckpt=ckpt)
             runner.iteration = int(ckpt.get("iteration", 0)) if args.play else runner.iteration
             print(f"[learner] {'playing' if args.play else 'initial weights from'} {name}", flush=True)
         if live is not None:

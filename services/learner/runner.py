@@ -283,14 +283,22 @@ class LearnerRunner:
                                                "config": json.loads(self.config_json)}, indent=2))
         return written
 
-    def load_weights(self, path: str | Path, std: float | None = None) -> None:
-        """Actor and critic weights of another run (the stage before), nothing else: iteration 0, this run's
-        optimiser and learning rate; `std`: the action noise to start from instead of the checkpoint's."""
-        ckpt = load_checkpoint(path, map_location=self.device)
+    def load_weights(self, path: str | Path, std: float | None = None, ckpt: dict | None = None) -> None:
+        """Actor and critic weights of another run (the stage before, a shipped policy): iteration 0 and a
+        fresh optimiser, starting at the lower of this run's learning rate and the checkpoint's. A trained
+        policy sits where its adaptive schedule left the rate: a fresh Adam at the config's 1e-3 moves every
+        weight by ~1e-3 at once and throws it off in one update (KL 11.8 and episodes 680 → 67 steps,
+        measured from the shipped flat-blind); the schedule raises the rate again while the KL stays low.
+        `std`: the action noise to start from instead of the checkpoint's; `ckpt`: the loaded checkpoint."""
+        ckpt = ckpt if ckpt is not None else load_checkpoint(path, map_location=self.device)
         if ObsDims.from_json(ckpt["obs_dims"]) != self.dims:
             raise ValueError(f"{path} was trained on {ckpt['obs_dims']}, this env gives {self.dims.to_json()}")
         self.actor.load_state_dict(ckpt["actor_state_dict"])
         self.critic.load_state_dict(ckpt["critic_state_dict"])
+        if ckpt.get("learning_rate") is not None:
+            self.alg.learning_rate = min(self.alg.learning_rate, float(ckpt["learning_rate"]))
+            for group in self.alg.optimizer.param_groups:
+                group["lr"] = self.alg.learning_rate
         if std is not None:
             with torch.no_grad():
                 self.actor.distribution.std_param.fill_(std)  # type: ignore[union-attr]

@@ -42,3 +42,22 @@ def test_shipped_policy_runs_an_eval_episode(name):
                                                     curriculum_episodes=0, num_threads=1))
     assert 0.0 <= result["plane"]["success_rate"] <= 1.0
     assert result["mean_vel_error"] >= 0.0
+
+
+def test_training_from_a_shipped_policy_keeps_it_walking_through_the_first_update():
+    """`prior learner --checkpoint flat-blind` / `prior train --init`: the fresh optimiser starts at the
+    checkpoint's learning rate, not the config's 1e-3 (which moved the policy by a KL of 11.8 in one update)."""
+    from prior_common.config import load_preset
+    from prior_common.env import LocomotionEnv
+    from services.learner.envs.local_env import LocalVecEnv
+    from services.learner.runner import LearnerRunner
+
+    cfg = load_preset("flat-blind", {"env": {"num_envs": 16}, "learner": {"num_threads": 1}})
+    runner = LearnerRunner(LocalVecEnv(LocomotionEnv(cfg, num_envs=16, num_threads=1)), cfg.learner,
+                           print_progress=False)
+    ckpt = load_checkpoint(resolve_checkpoint("flat-blind"))
+    runner.load_weights("flat-blind", ckpt=ckpt)
+    assert runner.alg.learning_rate == pytest.approx(min(cfg.learner.learning_rate, ckpt["learning_rate"]))
+    _, stats = runner._iteration(runner._obs)
+    assert stats["losses"]["kl"] < 0.1
+    runner.close()
