@@ -527,7 +527,7 @@ def _fuzz(session, procs: dict[str, Proc], sim: SimValid, policy: PolicyValid, f
                               policy_limits_bytes=policy.max_request_bytes, max_robots=policy.max_robots)
         except ValidatorCrash as e:
             with st.lock:
-                st.validator_crashes[type(e.error).__name__] += 1
+                st.validator_crashes[f"{type(e.error).__name__}: {str(e.error)[:80]}"] += 1
             return None, False
         if not ok or target in ("sim_info", "policy_info", "learner_status", "learner_estimates", "episodes"):
             return ok, False

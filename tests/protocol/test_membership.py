@@ -27,12 +27,13 @@ def test_tokens_appear_and_leave():
         assert wait_until(lambda: live.ids() == {"early"})  # history: declared before the subscriber
         late = servers.liveliness().declare_token(keys.sim_liveliness("late"))
         assert wait_until(lambda: live.ids() == {"early", "late"})
-        assert live.query() == {"early", "late"} and live.take_left() == set()
+        # the liveliness query can come back empty under load (why LiveServers also trusts its subscriber)
+        assert wait_until(lambda: live.query() == {"early", "late"}) and live.take_left() == set()
         assert live.gone_since("late") is None
 
         late.undeclare()
         assert wait_until(lambda: live.ids() == {"early"})
-        assert live.query() == {"early"}
+        assert wait_until(lambda: live.query() == {"early"})
         assert live.take_left() == {"late"} and live.take_left() == set()  # reported once
         assert live.gone_since("late") >= 0.0 and live.gone_since("early") is None
 
