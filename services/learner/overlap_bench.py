@@ -45,15 +45,10 @@ def _median(values: list[float]) -> float:
 
 
 def _server_cpu_s(pids: list[int]) -> float:
-    """user + system CPU seconds of these processes so far (Linux /proc)."""
-    total = 0
-    for pid in pids:
-        try:
-            fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
-            total += int(fields[11]) + int(fields[12])  # utime, stime (fields 14 and 15 of stat)
-        except (OSError, IndexError, ValueError):
-            pass
-    return total / os.sysconf("SC_CLK_TCK")
+    """user + system CPU seconds of these processes so far (Linux /proc; a gone process counts 0)."""
+    from services.learner.serving.policy_bench import _cpu_seconds
+
+    return sum(t for t in map(_cpu_seconds, pids) if t == t)
 
 
 def _run_arm(env: Any, learner_cfg: Any, overlap: bool, iterations: int, server_pids: list[int] = ()) -> dict[str, Any]:

@@ -14,7 +14,7 @@ import zenoh
 from prior_common.protocol import keys
 from prior_common.protocol.codec import unpack
 from prior_common.protocol.session import open_session
-from tests.sim_server.processes import REPO, free_endpoint
+from tests.sim_server.processes import REPO, alive, free_endpoint
 
 pytestmark = pytest.mark.slow  # real processes or a learning curve: `-m "not slow"` skips them
 
@@ -116,14 +116,6 @@ GRACE_S = 8.0  # prior up's --stop-grace: SIGINT, then SIGKILL after it
 # clean exits, are slow only when a nice-19 test gets ~10 % of a core beside a training run
 STOP_BOUND_S = GRACE_S + 2.0
 EXIT_BOUND_S = 40.0
-
-
-def alive(pid: int) -> bool:
-    try:
-        state = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
 
 
 def start_up(tmp_path, name: str, endpoint: str, web_port: int) -> subprocess.Popen:

@@ -17,17 +17,9 @@ import pytest
 
 from prior_cli.main import COMMAND_MODULES, MODULE_OF_COMMAND
 from prior_common.supervision import ENV_SUPERVISOR, stop_processes
-from tests.sim_server.processes import REPO
+from tests.sim_server.processes import REPO, alive
 
 SLEEPER = "import time; time.sleep(120)"
-
-
-def alive(pid: int) -> bool:
-    try:
-        state = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
 
 
 def wait_gone(pid: int, timeout_s: float) -> bool:
