@@ -108,6 +108,12 @@ class LearnerConfig(BaseModel):
     critic_hidden_dims: list[int] = Field(default=[512, 256, 128], description="critic MLP on [v_t, o_t, m_t, phase]")
     activation: str = Field(default="elu", description="activation of all MLPs and the CNN")
     init_noise_std: float = Field(default=1.0, gt=0, description="initial std of the Gaussian policy (learnable)")
+    height_scan_scale: float = Field(
+        default=1.0, gt=0, description="factor on the height scan (m, ~0.1 on flat ground) where the teacher actor "
+        "and the critic read it (legged_gym's 5). With Adam a weight moves by about the learning rate per step "
+        "whatever its input's size, so an input 10x smaller than the rest is learned about 10x slower: the teacher "
+        "trained at 1 left its scan weights at their initial values. A checkpoint of another scale is loaded with "
+        "its first layers' scan columns rescaled, the same function (services/learner/models/actor_critic.py)")
 
     # State estimator and the paper's ablation switches
     proprio_history_length: int = Field(default=10, ge=1, description="H1: proprio frames stacked for the estimator")

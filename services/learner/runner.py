@@ -40,7 +40,7 @@ from tensordict import TensorDict
 
 from prior_common.config.learner import LearnerConfig
 
-from services.learner.models.actor_critic import PriorCritic, build_actor
+from services.learner.models.actor_critic import PriorCritic, build_actor, rescale_height_scan_inputs
 from services.learner.serving.checkpoint import CHECKPOINT_FORMAT, LATEST, atomic_save, load_checkpoint
 from services.learner.models.obs_layout import ObsDims
 from services.learner.serving.policy import InferencePolicy, make_inference_policy
@@ -293,6 +293,7 @@ class LearnerRunner:
         ckpt = ckpt if ckpt is not None else load_checkpoint(path, map_location=self.device)
         if ObsDims.from_json(ckpt["obs_dims"]) != self.dims:
             raise ValueError(f"{path} was trained on {ckpt['obs_dims']}, this env gives {self.dims.to_json()}")
+        ckpt = self._at_this_height_scan_scale(ckpt)
         self.actor.load_state_dict(ckpt["actor_state_dict"])
         self.critic.load_state_dict(ckpt["critic_state_dict"])
         if ckpt.get("learning_rate") is not None:
@@ -303,12 +304,19 @@ class LearnerRunner:
             with torch.no_grad():
                 self.actor.distribution.std_param.fill_(std)  # type: ignore[union-attr]
 
+    def _at_this_height_scan_scale(self, ckpt: dict) -> dict:
+        """The checkpoint with its actor's and critic's height-scan inputs rescaled where it read the scan at
+        another learner.height_scan_scale: the same function under this run's scale."""
+        trained_scale = json.loads(ckpt["learner_config"]).get("height_scan_scale", 1.0)
+        return {**ckpt, **{key: rescale_height_scan_inputs(model, ckpt[key], trained_scale)
+                           for model, key in ((self.actor, "actor_state_dict"), (self.critic, "critic_state_dict"))}}
+
     def load(self, path: str | Path) -> int:
         """Restore models, optimiser, learning rate, RNG and the iteration count; returns the iteration."""
         ckpt = load_checkpoint(path, map_location=self.device)
         if ObsDims.from_json(ckpt["obs_dims"]) != self.dims:
             raise ValueError(f"checkpoint was trained on {ckpt['obs_dims']}, this env gives {self.dims.to_json()}")
-        self.alg.load(ckpt, None, strict=True)
+        self.alg.load(self._at_this_height_scan_scale(ckpt), None, strict=True)
         self.alg.learning_rate = float(ckpt["learning_rate"])
         for group in self.alg.optimizer.param_groups:
             group["lr"] = self.alg.learning_rate

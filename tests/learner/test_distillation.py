@@ -42,6 +42,25 @@ def test_the_teacher_reads_the_true_state_and_no_depth():
         small_runner(num_envs=2, depth=True, actor="privileged", proprio_history_length=1)
 
 
+def test_a_teacher_loaded_at_another_height_scan_scale_is_the_same_function_and_reads_the_scan_scaled(tmp_path):
+    path, trained = _teacher_checkpoint(tmp_path)  # learner.height_scan_scale 1
+    inputs = trained.policy.inputs(trained._obs)
+    critic_obs = trained._obs.clone()
+    scaled = small_runner(num_envs=6, depth=False, actor="privileged", proprio_history_length=1,
+                          height_scan_scale=5.0)
+    scaled.load_weights(path)
+    with torch.no_grad():
+        assert torch.allclose(scaled.actor(inputs), trained.actor(inputs), atol=1e-5)
+        assert torch.allclose(scaled.critic(critic_obs), trained.critic(critic_obs), atol=1e-5)
+        latent = scaled.actor.get_latent(inputs)
+    assert torch.allclose(latent[..., scaled.actor.height_scan_columns], 5.0 * inputs[HEIGHT_SCAN])
+    scaled.save(tmp_path / "scaled.pt")  # and back: a run at scale 1 resumed from it acts the same
+    resumed = small_runner(num_envs=6, depth=False, actor="privileged", proprio_history_length=1)
+    resumed.load(tmp_path / "scaled.pt")
+    with torch.no_grad():
+        assert torch.allclose(resumed.actor(inputs), trained.actor(inputs), atol=1e-5)
+
+
 def test_distillation_on_a_fixed_batch_lowers_the_action_error(tmp_path):
     runner = _student(tmp_path)
     alg = runner.alg
@@ -129,7 +148,7 @@ def test_the_presets_differ_from_their_base_in_what_their_names_say():
     # the teacher: flat-blind's walking recipe on the terrain curriculum, with the privileged actor
     assert changed("terrain-teacher", "flat-blind") == {
         "name", "terrain.cols", "terrain.max_boxes", "env.curriculum", "learner.actor",
-        "learner.proprio_history_length", *(f"terrain.proportions.{k}" for k in
+        "learner.proprio_history_length", "learner.height_scan_scale", *(f"terrain.proportions.{k}" for k in
                                             ("pyramid_stairs", "inverted_stairs", "boxes", "plane"))}
     # the student: the teacher's env with the camera on, PRIOR's actor, distilled from the teacher
     assert changed("perceptive", "terrain-teacher") == {

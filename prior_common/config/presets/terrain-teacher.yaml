@@ -14,3 +14,7 @@ terrain:
 learner:
   actor: privileged
   proprio_history_length: 1
+  # The scan in metres is ~0.1 on flat ground and a stair changes it by the riser height: at scale 1
+  # stage B3's 880 iterations left the actor's scan weights at their initial norms (0.602 -> 0.607,
+  # the proprio columns 1.46 -> 1.50), a blind walker with random terrain features. legged_gym's 5.
+  height_scan_scale: 5.0

@@ -115,6 +115,12 @@ class PriorCritic(MLPModel):
                  PHASE: dims.phase}
         template = TensorDict({k: torch.zeros(1, d) for k, d in sizes.items()}, batch_size=[1])
         super().__init__(template, {"critic": CRITIC_KEYS}, "critic", 1, cfg.critic_hidden_dims, cfg.activation)
+        self.height_scan_scale = cfg.height_scan_scale
+        self.height_scan_columns = input_columns(sizes, CRITIC_KEYS, HEIGHT_SCAN)
+
+    def get_latent(self, obs: TensorDict, masks: torch.Tensor | None = None,
+                   hidden_state: torch.Tensor | None = None) -> torch.Tensor:
+        return torch.cat([obs[k] * self.height_scan_scale if k == HEIGHT_SCAN else obs[k] for k in CRITIC_KEYS], dim=-1)
 
     def forward(self, obs: TensorDict, masks: torch.Tensor | None = None, hidden_state: torch.Tensor | None = None,
                 stochastic_output: bool = False) -> torch.Tensor:
@@ -170,6 +176,9 @@ class TeacherActor(PriorActor):
                           distribution_cfg={"class_name": GaussianDistribution, "init_std": cfg.init_noise_std,
                                             "std_type": "scalar"})
         self.dims = dims
+        self.height_scan_scale = cfg.height_scan_scale
+        start = dims.proprio + dims.base_lin_vel  # the latent is [o_t, v_t, m_t, phase]
+        self.height_scan_columns = slice(start, start + dims.height_scan)
         self.estimator = PrivilegedState(dims)
         self.detach_estimate = False
         self.estimate = None
@@ -183,7 +192,30 @@ class TeacherActor(PriorActor):
         proprio = obs[PROPRIO_HISTORY][..., -1, :]
         self.estimate = torch.cat([obs[BASE_LIN_VEL], obs[HEIGHT_SCAN]], dim=-1)
         self.hidden_out = None if dones is not None else torch.zeros(1, proprio.shape[0], 1, device=proprio.device)
-        return torch.cat([proprio, self.estimate.to(obs[PHASE].dtype), obs[PHASE]], dim=-1)
+        dtype = obs[PHASE].dtype
+        return torch.cat([proprio, obs[BASE_LIN_VEL].to(dtype), (obs[HEIGHT_SCAN] * self.height_scan_scale).to(dtype),
+                          obs[PHASE]], dim=-1)
+
+
+def input_columns(sizes: dict[str, int], order: list[str], key: str) -> slice:
+    """Where `key` sits in the concatenation of `order` (sizes per key)."""
+    start = sum(sizes[k] for k in order[: order.index(key)])
+    return slice(start, start + sizes[key])
+
+
+def rescale_height_scan_inputs(model: nn.Module, state_dict: dict[str, torch.Tensor], trained_scale: float,
+                               ) -> dict[str, torch.Tensor]:
+    """`state_dict` of `model`'s kind, trained with the height scan scaled by `trained_scale`, for `model`'s own
+    scale: its first layer's scan columns times trained / own, the same function of the observations.
+    Models that do not read the scan (PRIOR's actor) come back unchanged."""
+    columns = getattr(model, "height_scan_columns", None)
+    scale = getattr(model, "height_scan_scale", 1.0)
+    if columns is None or scale == trained_scale:
+        return state_dict
+    first = "mlp.0.weight"
+    weight = state_dict[first].clone()
+    weight[:, columns] *= trained_scale / scale
+    return {**state_dict, first: weight}
 
 
 def build_actor(dims: ObsDims, cfg: LearnerConfig) -> PriorActor:
