@@ -17,7 +17,7 @@ from services.learner.evaluation.report import jsonable, markdown_table
 from services.learner.evaluation.rollout import evaluate, standing_policy
 from services.learner.evaluation.success import success_rule
 from services.learner.evaluation.tile_env import make_tile_env
-from tests.evaluation.helpers import SMALL_ARGS, Teleport, blind_config, train_tiny
+from tests.evaluation.helpers import SMALL_ARGS, SMALL_BLIND, Teleport, blind_config, train_tiny
 
 REQUIRED = {"training_mean_level", "curriculum_probe_level", "mean_reward", "fall_rate", "mean_vel_error"}
 
@@ -40,6 +40,7 @@ def test_standing_pose_on_the_plane_through_the_cli(capsys):
     assert plane["mean_progress"] < 0.2  # settles a few cm, then stands
     assert plane["action_smoothness"] == 0.0
     assert plane["foot_clearance"] is None and plane["cost_of_transport"] is None
+    assert plane["height_scan_rmse"] is None  # a scripted controller reconstructs no height scan
     assert plane["joint_rmse"] < 0.1 and plane["foot_slip"] < 0.01
     assert np.isfinite(result["mean_reward"])
     assert 0.0 <= result["curriculum_probe_level"] <= 2.0  # 3-level grid
@@ -124,6 +125,34 @@ def test_no_shipped_policy_is_a_clear_error(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     with pytest.raises(FileNotFoundError, match="no policy is shipped"):
         evaluate_checkpoint(None, EvalSettings(episodes=1))
+
+
+class OffsetHeightEstimate:
+    """The standing pose, with an m_hat `offset` m above the observed scan."""
+
+    learns_height_scan = True
+
+    def __init__(self, offset: float):
+        self.offset, self.scan = offset, None
+
+    def __call__(self, obs):
+        self.scan = np.asarray(obs["height_scan"])
+        return np.zeros((self.scan.shape[0], 12), np.float32)
+
+    def height_scan_estimate(self):
+        return self.scan + self.offset
+
+
+def test_height_scan_rmse_is_the_reconstruction_error_against_the_observed_scan():
+    cfg = blind_config()
+    env, _, _ = make_tile_env(cfg, [("pyramid_stairs", 2)], 2, command=(0, 0, 0), seconds=0.5, noise=False)
+    assert evaluate(env, OffsetHeightEstimate(0.1)).summary()["height_scan_rmse"] == pytest.approx(0.1, abs=1e-6)
+
+
+def test_the_shipped_blind_estimator_reconstructs_the_plane():
+    s = EvalSettings(terrains=("plane",), episodes=2, seconds=2.0, curriculum_episodes=0)
+    result = evaluate_checkpoint("flat-blind", s, overrides=SMALL_BLIND)
+    assert 0.0 < result["plane"]["height_scan_rmse"] < 0.02  # 0.003 m measured
 
 
 def test_window_velocity_error_sees_the_mean_motion_not_the_instant():

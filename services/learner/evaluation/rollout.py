@@ -20,7 +20,9 @@ distance of the success measure reached, m), and gait quality:
   least 3 control steps); null when there were no swings;
 - cost_of_transport: mechanical CoT Σ_t Σ_j |τ_j q̇_j| dt / (m g Σ_t |v_xy| dt), nominal robot mass;
   null when the base travelled < 0.5 m per episode on average (standing);
-- action_smoothness: mean Σ_j (a_t − a_{t−1})² per step (the action-rate term, first step excluded).
+- action_smoothness: mean Σ_j (a_t − a_{t−1})² per step (the action-rate term, first step excluded);
+- height_scan_rmse: RMS over points and steps of m̂ − m (m), the estimator's reconstruction of the height
+  scan against the observed one (the critic's), where the policy learns one (`learns_height_scan`); null elsewhere.
 Metrics other than success/fall/reward are taken over the steps where the env is alive after the step.
 """
 
@@ -76,6 +78,8 @@ class EpisodeRecords:
     action_count: np.ndarray
     window_error: np.ndarray  # Σ over 1 s windows of |mean v_xy − v_cmd_xy|
     windows: np.ndarray
+    height_sq: np.ndarray  # Σ over steps and scan points of (m̂ − m)²
+    height_points: np.ndarray
     robot_mass: float
     dt: float
     extra: dict = field(default_factory=dict)
@@ -99,6 +103,7 @@ class EpisodeRecords:
         if path / n >= MIN_COT_PATH:
             cot = float(self.energy[m].sum() / (self.robot_mass * GRAVITY * path))
         joint = ratio(self.joint_sq, self.alive_steps * 12)
+        height = ratio(self.height_sq, self.height_points)
         return {
             "episodes": n,
             "success_rate": float(self.success[m].mean()),
@@ -116,6 +121,7 @@ class EpisodeRecords:
             "foot_clearance": ratio(self.clearance, self.swings),
             "cost_of_transport": cot,
             "action_smoothness": ratio(self.action_rate, self.action_count),
+            "height_scan_rmse": None if height is None else math.sqrt(height),
         }
 
 
@@ -143,6 +149,7 @@ def evaluate(env, policy_fn: PolicyFn, steps: int | None = None, plane_distance:
                          progress=z(), alive_steps=z(np.int64), vel_error=z(), yaw_error=z(), yaw_bias=z(), joint_sq=z(), slip=z(),
                          slip_count=z(np.int64), clearance=z(), swings=z(np.int64), energy=z(), path=z(),
                          action_rate=z(), action_count=z(np.int64), window_error=z(), windows=z(np.int64),
+                         height_sq=z(), height_points=z(np.int64),
                          robot_mass=float(env.model.body_mass[env.idx.leg_body_ids].sum()), dt=dt)
     active = np.ones(n, dtype=bool)
     clip = env.cfg.robot.clip_actions
@@ -154,11 +161,16 @@ def evaluate(env, policy_fn: PolicyFn, steps: int | None = None, plane_distance:
     window = max(1, int(round(1.0 / dt)))  # control steps per velocity window
     window_xy, window_steps = env.qpos[:, :2].copy(), np.zeros(n, dtype=np.int64)
     mark_done = getattr(policy_fn, "mark_done", None)
+    height_estimate = policy_fn.height_scan_estimate if getattr(policy_fn, "learns_height_scan", False) else None
     start = time.perf_counter()
     for t in range(steps):
         if not active.any():
             break
         actions = np.asarray(policy_fn(obs), dtype=np.float32).reshape(n, 12)
+        if height_estimate is not None:  # m̂ of this step's observation, against its noise-free scan
+            sq = (np.asarray(height_estimate(), dtype=np.float64) - obs["height_scan"]) ** 2
+            rec.height_sq[active] += sq.sum(axis=1)[active]
+            rec.height_points[active] += sq.shape[1]
         a = np.clip(np.nan_to_num(actions.astype(np.float64)), -clip, clip)
         obs, reward, terminated, truncated, _ = env.step(actions)
         done = terminated | truncated

@@ -119,6 +119,12 @@ class InferencePolicy:
         assert self.estimate is not None, "act() first"
         return self.actor.estimator.decode_height(self._rows(self.estimate, env_ids))
 
+    @property
+    def learns_height_scan(self) -> bool:
+        """m_hat is the estimator's reconstruction (PRIOR's actor with height estimation), not the true scan
+        the teacher reads or nothing."""
+        return getattr(self.actor.estimator, "height_decoder", None) is not None
+
     def _rows(self, x: torch.Tensor, env_ids: Sequence[int] | torch.Tensor | None) -> torch.Tensor:
         if env_ids is None:
             return x
