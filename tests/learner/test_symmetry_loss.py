@@ -1,6 +1,7 @@
 """The mirror loss: M(π(M o)) against π(o) on rollout columns; it trains and shows in the update stats;
 the learner's mirrored observations are what the mirrored robot observes."""
 
+import pytest
 import torch
 
 from prior_common.robot import symmetry as S
@@ -28,6 +29,41 @@ def test_mirror_loss_falls_when_minimised_on_a_fixed_batch():
         optimiser.step()
         losses.append(loss.item())
     assert losses[0] > 0 and losses[-1] < 0.3 * losses[0]
+
+
+def _losses(alg, batch, merged: bool):
+    """Log-probs, estimator terms and mirror loss of one mini-batch, by the update's one-pass path
+    (merged) or the reference: the actor's own forward, then the mirrored pass on its own."""
+    obs, hidden, dones = batch.observations, batch.hidden_states[0], batch.dones
+    if merged:
+        mirrored = alg._actor_pass(obs, hidden, dones)
+    else:
+        alg.actor(obs, hidden_state=hidden, stochastic_output=True, dones=dones)
+    log_prob = alg.actor.get_output_log_prob(batch.actions)
+    terms = alg.actor.estimator.losses(alg.actor.estimate, obs)
+    mirror = alg._symmetry_loss(obs, dones, mirrored if merged else None)
+    return log_prob, terms, mirror
+
+
+@pytest.mark.parametrize("depth, actor", [(True, "estimator"), (False, "estimator"), (False, "privileged")])
+def test_the_one_pass_mirror_loss_gives_the_reference_losses_and_gradients(depth, actor):
+    """Tolerance: fp32 summation order (1e-5 absolute on losses, 1e-4 relative on the gradient norm)."""
+    extra = {"proprio_history_length": 1} if actor == "privileged" else {}
+    runner = small_runner(num_envs=8, depth=depth, symmetry_coef=0.5, symmetry_columns=0.5, actor=actor, **extra)
+    batch = _batch(runner)
+    alg = runner.alg
+    results = {}
+    for merged in (False, True):
+        log_prob, terms, mirror = _losses(alg, batch, merged)
+        loss = -log_prob.mean() + terms["total"] + mirror
+        alg.actor.zero_grad()
+        loss.backward()
+        grads = torch.cat([p.grad.flatten() for p in alg.actor.parameters() if p.grad is not None])
+        results[merged] = (log_prob.detach(), {k: v.item() for k, v in terms.items()}, mirror.item(), grads)
+    (lp0, t0, m0, g0), (lp1, t1, m1, g1) = results[False], results[True]
+    torch.testing.assert_close(lp1, lp0, atol=1e-5, rtol=0)
+    assert t1 == pytest.approx(t0, abs=1e-5) and m1 == pytest.approx(m0, abs=1e-5) and m0 > 0
+    assert ((g1 - g0).norm() / g0.norm()).item() < 1e-4
 
 
 def test_update_reports_the_mirror_loss_only_when_on():

@@ -114,7 +114,7 @@ class PriorPPO(PPO):
                 advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
 
             with autocast_context(self.device, self.precision):
-                self.actor(obs, hidden_state=hidden, stochastic_output=True, dones=dones)
+                mirrored_means = self._actor_pass(obs, hidden, dones)
                 values = self.critic(obs)
                 assert self.actor.estimate is not None
                 estimator_terms = self.actor.estimator.losses(self.actor.estimate, obs)
@@ -132,9 +132,9 @@ class PriorPPO(PPO):
                 value_loss = (returns - values).pow(2).mean()
             loss = (surrogate + self.value_loss_coef * value_loss - self.entropy_coef * entropy
                     + self.estimator_loss_coef * estimator_terms["total"])
-            if self.symmetry_coef > 0:
+            if mirrored_means is not None:
                 with autocast_context(self.device, self.precision):
-                    mirror_loss = self._symmetry_loss(obs, dones)
+                    mirror_loss = self._symmetry_loss(obs, dones, mirrored_means)
                 loss = loss + self.symmetry_coef * mirror_loss
                 sums["symmetry"] += mirror_loss.item()
 
@@ -158,28 +158,56 @@ class PriorPPO(PPO):
         stats["action_std"] = self.actor.output_std.mean().item()
         return stats
 
+    def _actor_keys(self) -> list[str]:
+        return ([PROPRIO_HISTORY, PHASE] + ([DEPTH_HISTORY] if self.actor.estimator.uses_depth else [])
+                + list(self.actor.privileged_keys))
+
     def mirror_observations(self, obs: TensorDict) -> TensorDict:
         """The actor inputs of the mirrored robot: proprio history through the mirror map, phase half a
         cycle on, depth flipped left-right (the camera sits on the sagittal plane)."""
-        keys = ([PROPRIO_HISTORY, PHASE] + ([DEPTH_HISTORY] if self.actor.estimator.uses_depth else [])
-                + list(self.actor.privileged_keys))
-        mirrored = self.mirror.observation({key: obs[key] for key in keys})
+        mirrored = self.mirror.observation({key: obs[key] for key in self._actor_keys()})
         return TensorDict(mirrored, batch_size=obs.batch_size, device=obs.device)
 
-    def _symmetry_loss(self, obs: TensorDict, dones: torch.Tensor) -> torch.Tensor:
-        """MSE between M(π_mean(M o)) and π_mean(o) over a share of the mini-batch's rollout columns
-        (M: mirror; learner.symmetry_columns, for the update time). Both passes start
-        their GRU from zero: the stored state belongs to the unmirrored stream, and a target from it
-        would pay the mirrored pass for ignoring what the GRU remembers. Call after the estimator
-        loss: these passes overwrite the actor's stored estimate."""
-        columns = max(1, round(obs.batch_size[1] * self.symmetry_columns))  # the mini-batch's columns are shuffled
+    def _mirror_columns(self, obs: TensorDict) -> int:
+        """How many of the mini-batch's rollout columns the mirror loss runs on (learner.symmetry_columns,
+        for the update time; the columns are shuffled, so the first ones are a random share)."""
+        return max(1, round(obs.batch_size[1] * self.symmetry_columns))
+
+    def _actor_pass(self, obs: TensorDict, hidden: torch.Tensor, dones: torch.Tensor) -> torch.Tensor | None:
+        """The actor over the mini-batch's columns from their stored GRU states (sets the action
+        distribution and the estimate of those) and, with the mirror loss on, in the same call the
+        mirrored robot's first `_mirror_columns` columns from a zero state; returns their action means
+        (None with the mirror loss off). One pass over n + c columns instead of a second over c: the
+        same values, with half as many (and wider) ops, which is what the update's small matrices cost."""
+        if self.symmetry_coef <= 0:
+            self.actor(obs, hidden_state=hidden, stochastic_output=True, dones=dones)
+            return None
+        n, columns = obs.batch_size[1], self._mirror_columns(obs)
+        inputs = torch.cat([obs.select(*self._actor_keys()), self.mirror_observations(obs[:, :columns])], dim=1)
+        zero = self.actor.estimator.initial_hidden(columns, self.device).to(hidden.dtype)
+        means = self.actor.mlp(self.actor.get_latent(inputs, hidden_state=torch.cat([hidden, zero], dim=1),
+                                                     dones=torch.cat([dones, dones[:, :columns]], dim=1))).float()
+        assert self.actor.estimate is not None and self.actor.distribution is not None
+        self.actor.estimate = self.actor.estimate[:, :n]
+        self.actor.distribution.update(means[:, :n])
+        return means[:, n:]
+
+    def _symmetry_loss(self, obs: TensorDict, dones: torch.Tensor,
+                       mirrored_means: torch.Tensor | None = None) -> torch.Tensor:
+        """MSE between M(π_mean(M o)) and π_mean(o) over the first `_mirror_columns` of the mini-batch's
+        rollout columns (M: mirror). Both passes start their GRU from zero: the stored state belongs to
+        the unmirrored stream, and a target from it would pay the mirrored pass for ignoring what the
+        GRU remembers. `mirrored_means`: π_mean(M o) from `_actor_pass`; None runs that pass here. Call
+        after the estimator loss: these passes overwrite the actor's stored estimate."""
+        columns = mirrored_means.shape[1] if mirrored_means is not None else self._mirror_columns(obs)
         obs, dones = obs[:, :columns], dones[:, :columns]
         hidden = self.actor.estimator.initial_hidden(columns, self.device)
         with torch.no_grad():
             target = self.actor.mlp(self.actor.get_latent(obs, hidden_state=hidden, dones=dones)).float()
-        mirrored = self.actor.mlp(self.actor.get_latent(self.mirror_observations(obs), hidden_state=hidden,
-                                                        dones=dones)).float()
-        return (self.mirror.actions(mirrored) - target).pow(2).mean()
+        if mirrored_means is None:
+            mirrored_means = self.actor.mlp(self.actor.get_latent(self.mirror_observations(obs), hidden_state=hidden,
+                                                                  dones=dones)).float()
+        return (self.mirror.actions(mirrored_means) - target).pow(2).mean()
 
     def _adapt_learning_rate(self, old_params: tuple[torch.Tensor, ...], new_params: tuple[torch.Tensor, ...]) -> float:
         """rsl-rl's KL-adaptive schedule (single process); returns the mean KL of the mini-batch."""
