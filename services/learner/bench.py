@@ -226,16 +226,18 @@ def cmd_bench_learner(args) -> int:
         print(json.dumps(result) if args.json else json.dumps(result, indent=2))
         return 0
     cfg = load_config(args).learner
+    timed_as = {}
+    if cfg.algorithm != "ppo":  # a distillation needs its teacher's checkpoint; the model's update is timed
+        print(f"[bench learner] times PPO's update: learner.algorithm {cfg.algorithm} -> ppo (the same model)",
+              file=sys.stderr)
+        timed_as = {"algorithm": "ppo", "preset_algorithm": cfg.algorithm}
+        cfg = cfg.model_copy(update={"algorithm": "ppo"})
     if args.breakdown:
         from services.learner.update_profile import update_breakdown
 
-        if cfg.algorithm != "ppo":
-            print(f"[bench learner] --breakdown times PPO's update: learner.algorithm {cfg.algorithm} -> ppo "
-                  "(the same model)", file=sys.stderr)
-            cfg = cfg.model_copy(update={"algorithm": "ppo"})
-        print(json.dumps({"preset": args.preset, **update_breakdown(cfg, args.envs)}))
+        print(json.dumps({"preset": args.preset, **update_breakdown(cfg, args.envs), **timed_as}))
         return 0
-    result = bench_learner(args.envs, cfg, args.inference_steps)
+    result = {**bench_learner(args.envs, cfg, args.inference_steps), **timed_as}
     if not args.json:
         print(f"[bench learner] preset {args.preset}: {args.envs} envs, {cfg.num_steps_per_env} steps, "
               f"{cfg.num_learning_epochs} epochs x {cfg.num_mini_batches} mini-batches")

@@ -68,3 +68,16 @@ def test_baseline_head_prints_both_sides_and_ratios():
                 "inference_steps_per_s_bf16"):
         assert result["ratio"][key] > 0
     assert result["current"]["results"]["precision_auto"] in ("fp32", "bf16")
+
+
+def test_a_distillation_preset_is_timed_as_ppo_and_says_so(capsys):
+    """`perceptive` distils from a teacher checkpoint the bench does not need: its model's update is timed."""
+    from prior_cli.main import main
+
+    rc = main(["bench", "learner", "--preset", "perceptive", "--json", "--envs", "2", "--inference-steps", "1",
+               "--set", "learner.num_steps_per_env=2", "--set", "learner.num_learning_epochs=1"])
+    out, err = capsys.readouterr()
+    result = json.loads(out.strip().splitlines()[-1])
+    assert rc == 0 and result["algorithm"] == "ppo" and result["preset_algorithm"] == "distillation"
+    assert result["use_depth"] is True and result["update_samples_per_s"] > 0
+    assert "distillation -> ppo" in err
