@@ -178,7 +178,7 @@ class PriorPPO(PPO):
         distribution and the estimate of those) and, with the mirror loss on, in the same call the
         mirrored robot's first `_mirror_columns` columns from a zero state; returns their action means
         (None with the mirror loss off). One pass over n + c columns instead of a second over c: the
-        same values, with half as many (and wider) ops, which is what the update's small matrices cost."""
+        same values from one wider call instead of two (a quarter of 96 columns is a narrow matrix)."""
         if self.symmetry_coef <= 0:
             self.actor(obs, hidden_state=hidden, stochastic_output=True, dones=dones)
             return None
