@@ -141,6 +141,7 @@ class LearnerRunner:
         self._lagged = LaggedActing(self.alg) if cfg.overlap else None
         self._rebuild_lagged()
         self.iteration = 0
+        self._stop_at = cfg.max_iterations  # the progress line's "it k/stop"; learn() sets it
         self._obs = obs
         self._buffers_stale = False  # the last rollout lost columns or was cut short: rebuild before the next
         self._writer: Any = None
@@ -164,6 +165,7 @@ class LearnerRunner:
     def learn(self, num_iterations: int | None = None) -> None:
         """Run `num_iterations` more iterations (default: until cfg.max_iterations in total)."""
         stop = self.cfg.max_iterations if num_iterations is None else self.iteration + num_iterations
+        self._stop_at = stop
         self.alg.train_mode()
         if self._lagged is None:
             self._learn_in_turn(stop)  # collect, update, collect, update, ...
@@ -541,7 +543,7 @@ class LearnerRunner:
     def _report(self, stats: dict[str, Any]) -> None:
         losses = stats["losses"]
         if self.print_progress:
-            print(f"[learner] it {stats['iteration']:>6d}/{self.cfg.max_iterations} | {stats['num_envs']} envs "
+            print(f"[learner] it {stats['iteration']:>6d}/{self._stop_at} | {stats['num_envs']} envs "
                   f"| {stats['steps_per_s']:8.0f} steps/s | reward {stats['mean_reward']:8.3f} "
                   f"(per step {stats['mean_step_reward']:.4f}) | ep len {stats['mean_episode_length']:7.1f} "
                   f"| terrain {stats['terrain_level']:5.2f} | collect {stats['collection_s']:6.2f} s "

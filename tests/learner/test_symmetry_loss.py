@@ -84,7 +84,9 @@ def test_training_logs_the_mirror_loss(tmp_path, capsys):
     runner.out_dir, runner.print_progress = tmp_path, True
     runner.learn(2)
     runner.close()
-    assert " sym " in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert " sym " in out
+    assert "it      2/2 |" in out  # the progress line counts to where this learn() stops, not max_iterations
     events = EventAccumulator(str(tmp_path / "tensorboard"))
     events.Reload()
     assert len(events.Scalars("loss/symmetry")) == 2
