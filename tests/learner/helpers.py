@@ -17,7 +17,8 @@ def small_config(**overrides) -> LearnerConfig:
     (small ops gain nothing from two, and two threads degrade badly on a shared, busy CPU)."""
     estimator = dict(SMALL_ESTIMATOR, **overrides.pop("estimator", {}))
     base = dict(actor_hidden_dims=[64, 64], critic_hidden_dims=[64, 64], num_steps_per_env=8, num_learning_epochs=2,
-                num_mini_batches=2, device="cpu", num_threads=1, seed=0, max_iterations=1000)
+                num_mini_batches=2, device="cpu", num_threads=1, seed=0, max_iterations=1000,
+                precision="fp32")  # exact replays and rsl-rl comparisons; "auto" is bf16 on AMX / AVX512-BF16 CPUs
     base.update(overrides)
     return LearnerConfig(estimator=EstimatorConfig(**estimator), **base)
 

@@ -197,3 +197,16 @@ def test_eval_and_the_policy_api_follow_symmetric_inference(tmp_path):
     assert off["checkpoint"]["symmetric_inference"] is False
     service = PolicyService(run)
     assert isinstance(service._policy_for("client", 2), SymmetricPolicy)
+
+
+def test_the_one_pass_mirror_loss_runs_under_bf16_autocast_with_depth():
+    """The fp16-stored depth and the fp32 proprio are concatenated outside autocast (which refuses the mix)."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # bf16 on a CPU without bf16 instructions: slow, and said so
+        runner = small_runner(num_envs=4, depth=True, symmetry_coef=0.5, precision="bf16")
+        collect(runner)
+        runner.alg.compute_returns(runner._obs)
+        stats = runner.alg.update()
+    assert stats["symmetry"] > 0

@@ -183,7 +183,9 @@ class PriorPPO(PPO):
             self.actor(obs, hidden_state=hidden, stochastic_output=True, dones=dones)
             return None
         n, columns = obs.batch_size[1], self._mirror_columns(obs)
-        inputs = torch.cat([obs.select(*self._actor_keys()), self.mirror_observations(obs[:, :columns])], dim=1)
+        with torch.autocast(torch.device(self.device).type, enabled=False):  # a plain concatenation of the stored
+            inputs = torch.cat([obs.select(*self._actor_keys()),  # dtypes (bf16 autocast refuses the fp16 depth)
+                                self.mirror_observations(obs[:, :columns])], dim=1)
         zero = self.actor.estimator.initial_hidden(columns, self.device).to(hidden.dtype)
         means = self.actor.mlp(self.actor.get_latent(inputs, hidden_state=torch.cat([hidden, zero], dim=1),
                                                      dones=torch.cat([dones, dones[:, :columns]], dim=1))).float()
