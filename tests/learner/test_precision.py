@@ -95,5 +95,6 @@ def test_runner_resolves_auto_for_its_algorithm(cpu, text, expected):
 
 def test_runner_prints_the_chosen_precision(cpu, capsys):
     cpu(EPYC)
-    LearnerRunner(SyntheticVecEnv(4, depth_shape=None, seed=0), small_config(use_depth=False), print_progress=True)
+    LearnerRunner(SyntheticVecEnv(4, depth_shape=None, seed=0), small_config(use_depth=False, precision="auto"),
+                  print_progress=True)
     assert "[learner] precision fp32 (auto: AMD EPYC has no AMX/AVX512-BF16)" in capsys.readouterr().out
