@@ -167,7 +167,7 @@ def evaluate(env, policy_fn: PolicyFn, steps: int | None = None, plane_distance:
         if not active.any():
             break
         actions = np.asarray(policy_fn(obs), dtype=np.float32).reshape(n, 12)
-        if height_estimate is not None:  # m̂ of this step's observation, against its noise-free scan
+        if height_estimate is not None:  # m̂ of this step's observation, against its observed scan
             sq = (np.asarray(height_estimate(), dtype=np.float64) - obs["height_scan"]) ** 2
             rec.height_sq[active] += sq.sum(axis=1)[active]
             rec.height_points[active] += sq.shape[1]

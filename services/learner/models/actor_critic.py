@@ -177,8 +177,9 @@ class TeacherActor(PriorActor):
                                             "std_type": "scalar"})
         self.dims = dims
         self.height_scan_scale = cfg.height_scan_scale
-        start = dims.proprio + dims.base_lin_vel  # the latent is [o_t, v_t, m_t, phase]
-        self.height_scan_columns = slice(start, start + dims.height_scan)
+        self.height_scan_columns = input_columns(  # the latent is [o_t, v_t, m_t, phase]
+            {PROPRIO: dims.proprio, BASE_LIN_VEL: dims.base_lin_vel, HEIGHT_SCAN: dims.height_scan, PHASE: dims.phase},
+            [PROPRIO, BASE_LIN_VEL, HEIGHT_SCAN, PHASE], HEIGHT_SCAN)
         self.estimator = PrivilegedState(dims)
         self.detach_estimate = False
         self.estimate = None
