@@ -122,7 +122,19 @@ class _Stop(Exception):
         self.signum = signum
 
 
+_stopping = False
+
+
 def _raise_stop(signum, _frame):
+    """The first SIGINT / SIGTERM / SIGHUP raises (KeyboardInterrupt for SIGINT); later ones do nothing, so
+    that a second signal (a terminal's Ctrl-C reaches the whole group, and a forwarding parent sends its own)
+    cannot land inside the except block before stop_all() ignores them and cut the clean stop short."""
+    global _stopping
+    if _stopping:
+        return
+    _stopping = True
+    if signum == signal.SIGINT:
+        raise KeyboardInterrupt
     raise _Stop(signum)
 
 
@@ -171,7 +183,9 @@ def cmd_up(args) -> int:
     # Ctrl-C / kill -INT stops everything even when started in the background (`nohup prior up &`), where the
     # shell hands SIGINT down ignored and Python would not raise KeyboardInterrupt; the children then get the
     # default disposition back too. SIGTERM (docker stop, systemd, supervisors) and SIGHUP do the same.
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    global _stopping
+    _stopping = False
+    signal.signal(signal.SIGINT, _raise_stop)
     stop_signals = [signal.SIGTERM] + ([signal.SIGHUP] if hasattr(signal, "SIGHUP") else [])
     for sig in stop_signals:
         if signal.getsignal(sig) is not signal.SIG_IGN:  # nohup leaves SIGHUP ignored: keep it so

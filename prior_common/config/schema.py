@@ -173,6 +173,11 @@ def default_reward_terms() -> dict[str, RewardTerm]:
     }
 
 
+def _non_negative(params: dict, key: str) -> None:
+    if key in params and not float(params[key]) >= 0:  # type: ignore[arg-type]
+        raise ValueError(f"{key} must be >= 0, got {params[key]}")
+
+
 def _positive_lambda(params: dict) -> None:
     if "lambda" in params and not float(params["lambda"]) > 0:  # type: ignore[arg-type]
         raise ValueError(f"lambda must be > 0, got {params['lambda']}")
@@ -182,6 +187,7 @@ def _positive_lambda(params: dict) -> None:
 PARAM_CHECKS = {
     "joint_deviation": lambda p: C.leg_joint_indices(p.get("joints", ())),
     **{name: _positive_lambda for name in ("gait_pos", "gait_vel", "gait_delta", "gait_ankle", "gait_contact")},
+    "swing_height": lambda p: _non_negative(p, "lookahead"),
 }
 
 LANDING_TERMS = ("feet_air_time", "feet_slide", "double_air", "swing_height", "stumble", "foot_edge")

@@ -271,6 +271,26 @@ class LocomotionEnv:
         h = self.heights(self.tile[ids, 0] * self.grid.cols + self.tile[ids, 1], xy)
         return h[:, 0], h[:, 1:3], h[:, 3:]
 
+    def _foot_height_ahead(self, feet: np.ndarray, feet_vel: np.ndarray, feet_h: np.ndarray) -> np.ndarray | None:
+        """Soles (n, 2) above the highest terrain from under them to swing_height's `lookahead` ahead along
+        their horizontal travel (the base's heading for a foot moving slower than 0.1 m/s); None at lookahead 0."""
+        term = self.terms.get("swing_height")
+        lookahead = float(term.params.get("lookahead", 0.0)) if term is not None else 0.0
+        if lookahead <= 0:
+            return None
+        yaw = O.yaw_of(self.qpos[:, 3:7])
+        heading = np.stack([np.cos(yaw), np.sin(yaw)], axis=-1)[:, None, :]  # (n, 1, 2)
+        v = np.nan_to_num(feet_vel[:, :, :2])
+        speed = np.linalg.norm(v, axis=-1, keepdims=True)
+        direction = np.where(speed > 0.1, v / np.maximum(speed, 1e-9), heading)  # (n, 2, 2)
+        # samples every 5 cm: finer than any riser's tread, so no step edge falls between two of them
+        steps = np.linspace(0.0, lookahead, int(np.ceil(lookahead / 0.05)) + 1)[1:]
+        xy = feet[:, :, None, :2] + direction[:, :, None, :] * steps[None, None, :, None]  # (n, 2, S, 2)
+        n = feet.shape[0]
+        ahead = self.heights(self.tile[:, 0] * self.grid.cols + self.tile[:, 1], xy.reshape(n, -1, 2))
+        ground = np.maximum(feet_h, np.fmax.reduce(ahead.reshape(n, 2, -1), axis=2))
+        return np.nan_to_num(feet[:, :, 2] - ground)
+
     def _depth(self, peek: bool = False) -> np.ndarray | None:
         """The normalised, noisy depth image (N, rows, cols). The rangefinder renews a frame at 30 Hz
         while control runs at 50 Hz, so only envs whose frame changed (or that were reset: new
@@ -384,6 +404,7 @@ class LocomotionEnv:
         self.air_time[contact] = 0.0
         self.was_contact[:] = contact
         edge = distance_to_edges(self.edges, feet[:, :, :2])
+        feet_vel = (feet - self.prev_foot_pos) / self.dt
 
         height = self.qpos[:, 2] - base_h
         failed, reasons = compute_terminations(TerminationState(
@@ -397,10 +418,11 @@ class LocomotionEnv:
             base_height=np.nan_to_num(height), q=np.nan_to_num(q), qd=np.nan_to_num(qd), qd_prev=self.prev_qd,
             dq=np.nan_to_num(q - self.prev_q), q_limits=self.q_limits, q_default=self.default_leg_q,
             torques=self.actuator_force[:, :12], action=self.actions, prev_action=self.prev_actions,
-            foot_pos=feet, foot_vel=(feet - self.prev_foot_pos) / self.dt, foot_height=feet[:, :, 2] - feet_h,
+            foot_pos=feet, foot_vel=feet_vel, foot_height=feet[:, :, 2] - feet_h,
             foot_contact=contact, foot_force=force, first_contact=first, air_time_at_touchdown=air_at_touchdown,
             foot_edge_distance=edge, failed=failed, theta_d=self.gait.theta_d, dtheta_d=self.gait.dtheta_d,
             contact_ref=self.gait.contact_ref, standing=self.gait.standing, ankle_idx=self.gait.ankle_indices,
+            foot_height_ahead=self._foot_height_ahead(feet, feet_vel, feet_h),
         )
         if np.any(diverged):  # keep NaNs out of rewards; those envs are reset right after
             for name in ("base_lin_vel", "base_ang_vel", "projected_gravity", "foot_vel", "foot_height", "torques",

@@ -51,6 +51,9 @@ class StepState:
     contact_ref: np.ndarray  # (N, 2)
     standing: np.ndarray  # (N,) bool
     ankle_idx: np.ndarray = field(default_factory=lambda: np.array([4, 10]))
+    # (N, 2) sole above the highest terrain from under it to swing_height's `lookahead` ahead along its
+    # horizontal travel (the env computes it where lookahead > 0; None: foot_height)
+    foot_height_ahead: np.ndarray | None = None
 
 
 RewardFn = Callable[[StepState, dict], np.ndarray]
@@ -180,8 +183,13 @@ def double_air(s, p):
 
 @reward
 def swing_height(s, p):
-    """r_swing: squared error of the swing foot's clearance to `target` while moving."""
-    err = (s.foot_height - p.get("target", 0.08)) ** 2
+    """r_swing: squared error of the swing foot's clearance to `target` while moving. With `lookahead`
+    (m) > 0 the clearance is over the highest terrain from under the foot to that far ahead along its
+    travel: a foot approaching a riser is asked to clear the step it is about to land on, not the one
+    it left (the paper's terrain-adaptive footstep rewards; at lookahead 0 a flat-ground target of
+    8 cm lets a policy scuff its toes into every riser taller than its habitual 4-5 cm lift)."""
+    height = s.foot_height if s.foot_height_ahead is None or not p.get("lookahead", 0.0) else s.foot_height_ahead
+    err = (height - p.get("target", 0.08)) ** 2
     return np.sum(err * ~s.foot_contact, axis=1) * _moving(s)
 
 

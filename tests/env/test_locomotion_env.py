@@ -356,3 +356,28 @@ def test_no_curriculum_keeps_levels():
     _walk(env, 0, 5.0)
     env.reset_ids(np.array([0]))
     assert list(env.curriculum.levels) == [0, 0]
+
+
+def test_swing_clearance_ahead_is_over_the_step_the_foot_moves_towards():
+    """swing_height's lookahead: a swing foot 10 cm before an inverted-stairs riser, moving towards it, is
+    measured against the step above; moving away, or with lookahead 0, against the floor under it."""
+    stairs = {"terrain": {"proportions": {"inverted_stairs": 1.0}, "rows": 2, "cols": 1},
+              "rewards": {"terms": {"swing_height": {"weight": -20.0, "params": {"lookahead": 0.15}}}}}
+    env = _env(CLEAN, stairs, n=2)
+    env.curriculum.levels[:] = 1
+    env.reset()
+    riser_x = env.cfg.terrain.stairs_platform / 2  # the pit's edge, tile frame (the tile's centre is 0)
+    tile = env.tile[:, 0] * env.grid.cols + env.tile[:, 1]
+    riser = env.heights(tile, np.array([[[riser_x + 0.01, 0.0]]] * 2))[:, 0]
+    assert np.all(riser > 0.04)
+    feet = np.array([[[riser_x - 0.10, 0.1, 0.05], [riser_x - 0.10, -0.1, 0.05]]] * 2)
+    vel = np.zeros((2, 2, 3))
+    vel[0, :, 0], vel[1, :, 0] = 0.5, -0.5  # env 0 towards the riser, env 1 away from it
+    env.qpos[:, 3:7] = quat_yaw_roll_pitch(yaw=np.pi)  # facing away: a slow foot would look backwards
+    ahead = env._foot_height_ahead(feet, vel, np.zeros((2, 2)))
+    assert ahead[0] == pytest.approx(0.05 - riser[0], abs=1e-9)
+    assert ahead[1] == pytest.approx([0.05, 0.05], abs=1e-9)
+    still = env._foot_height_ahead(feet, np.zeros((2, 2, 3)), np.zeros((2, 2)))  # heading decides: -x, the pit
+    assert still == pytest.approx(np.full((2, 2), 0.05), abs=1e-9)
+    env.terms["swing_height"].params["lookahead"] = 0.0
+    assert env._foot_height_ahead(feet, vel, np.zeros((2, 2))) is None

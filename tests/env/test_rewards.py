@@ -193,6 +193,10 @@ def test_swing_height():
     assert r("swing_height", s, target=0.0) == pytest.approx([0.0025, 0.01, 0.0])
     s_stand = state(n=3, commands=np.zeros((3, 3)), foot_contact=contact, foot_height=fh)
     assert list(r("swing_height", s_stand)) == [0.0, 0.0, 0.0]
+    # lookahead: the clearance over the terrain ahead (foot_height_ahead) replaces the one under the foot
+    s_ahead = state(n=3, commands=walk, foot_contact=contact, foot_height=fh, foot_height_ahead=fh - 0.1)
+    assert r("swing_height", s_ahead, lookahead=0.15) == pytest.approx([0.0169, 0.0064 + 0.0324, 0.0324])
+    assert r("swing_height", s_ahead) == pytest.approx(r("swing_height", s))  # lookahead 0: under the foot
 
 
 @covers("stumble")

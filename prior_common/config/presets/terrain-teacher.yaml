@@ -8,9 +8,15 @@ env:
   num_envs: 384
   curriculum: true
 terrain:
-  proportions: {pyramid_stairs: 0.2, inverted_stairs: 0.2, boxes: 0.2, plane: 0.1, gaps: 0.0}
+  # inverted stairs (climbing out of a pit) is the skill B4 lacked (level 0.1-0.2 against 1.1-1.6): more of the envs
+  proportions: {pyramid_stairs: 0.2, inverted_stairs: 0.35, boxes: 0.2, plane: 0.1, gaps: 0.0}
   cols: 20
   max_boxes: 48
+rewards:
+  terms:
+    # clearance over the step ahead: B4 lifted its feet 4-6 cm over the floor under them and caught
+    # level-0 risers (5 cm) with its toes, then yawed along the stairs and fell sideways
+    swing_height: {weight: -20.0, params: {target: 0.08, lookahead: 0.15}}
 learner:
   actor: privileged
   proprio_history_length: 1
