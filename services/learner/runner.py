@@ -40,7 +40,8 @@ from tensordict import TensorDict
 
 from prior_common.config.learner import LearnerConfig
 
-from services.learner.models.actor_critic import PriorCritic, build_actor, rescale_height_scan_inputs
+from services.learner.models.actor_critic import (PriorCritic, build_actor, first_layer_input_norms,
+                                                   rescale_height_scan_inputs)
 from services.learner.serving.checkpoint import CHECKPOINT_FORMAT, LATEST, atomic_save, load_checkpoint
 from services.learner.models.obs_layout import ObsDims
 from services.learner.serving.policy import InferencePolicy, make_inference_policy
@@ -573,6 +574,9 @@ class LearnerRunner:
                     writer.add_scalar(f"train/{name}", stats[name], it)
             for name in ("steps_per_s", "collection_s", "update_s", "iteration_s", "num_envs"):
                 writer.add_scalar(f"perf/{name}", stats[name], it)
+            for role, model in (("actor", self.actor), ("critic", self.critic)):
+                for group, norm in first_layer_input_norms(model).items():
+                    writer.add_scalar(f"weights/{role}/{group}", norm, it)
         if self.on_iteration is not None:
             self._call("on_iteration", self.on_iteration, stats)
 

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from prior_common.config import load_preset
-from services.learner.models.actor_critic import PriorActor, TeacherActor
+from services.learner.models.actor_critic import PriorActor, TeacherActor, first_layer_input_norms
 from services.learner.algorithms.distillation import PriorDistillation
 from services.learner.models.obs_layout import BASE_LIN_VEL, DEPTH, HEIGHT_SCAN, PHASE, PROPRIO
 from services.learner.serving.policy import InferencePolicy
@@ -59,6 +59,28 @@ def test_a_teacher_loaded_at_another_height_scan_scale_is_the_same_function_and_
     resumed.load(tmp_path / "scaled.pt")
     with torch.no_grad():
         assert torch.allclose(resumed.actor(inputs), trained.actor(inputs), atol=1e-5)
+
+
+def test_first_layer_input_norms_follow_each_input_group_and_reach_tensorboard(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    runner = small_runner(num_envs=4, depth=False, actor="privileged", proprio_history_length=1)
+    teacher = runner.actor
+    before = first_layer_input_norms(teacher)
+    assert set(before) == {PROPRIO, BASE_LIN_VEL, HEIGHT_SCAN, PHASE}
+    with torch.no_grad():
+        teacher.mlp[0].weight[:, teacher.input_groups[HEIGHT_SCAN]] *= 3.0
+    after = first_layer_input_norms(teacher)
+    assert after[HEIGHT_SCAN] == pytest.approx(3.0 * before[HEIGHT_SCAN], rel=1e-5)
+    assert all(after[k] == pytest.approx(before[k]) for k in (PROPRIO, BASE_LIN_VEL, PHASE))
+    assert set(first_layer_input_norms(runner.critic)) == {PROPRIO, BASE_LIN_VEL, HEIGHT_SCAN, PHASE}
+    runner.out_dir = tmp_path
+    runner.learn(1)
+    runner.close()
+    events = EventAccumulator(str(tmp_path / "tensorboard"))
+    events.Reload()
+    tags = set(events.Tags()["scalars"])
+    assert {f"weights/actor/{HEIGHT_SCAN}", f"weights/critic/{HEIGHT_SCAN}", f"weights/actor/{PROPRIO}"} <= tags
 
 
 def test_distillation_on_a_fixed_batch_lowers_the_action_error(tmp_path):
@@ -148,7 +170,8 @@ def test_the_presets_differ_from_their_base_in_what_their_names_say():
     # the teacher: flat-blind's walking recipe on the terrain curriculum, with the privileged actor
     assert changed("terrain-teacher", "flat-blind") == {
         "name", "terrain.cols", "terrain.max_boxes", "env.curriculum", "learner.actor",
-        "learner.proprio_history_length", "learner.height_scan_scale", *(f"terrain.proportions.{k}" for k in
+        "learner.proprio_history_length", "learner.height_scan_scale", "rewards.terms.swing_height.params.lookahead",
+        *(f"terrain.proportions.{k}" for k in
                                             ("pyramid_stairs", "inverted_stairs", "boxes", "plane"))}
     # the student: the teacher's env with the camera on, PRIOR's actor, distilled from the teacher
     assert changed("perceptive", "terrain-teacher") == {

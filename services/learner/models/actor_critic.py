@@ -14,6 +14,7 @@ through the same code as PRIOR's actor. `build_actor` picks by the config.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn as nn
 from rsl_rl.models import MLPModel
@@ -116,7 +117,8 @@ class PriorCritic(MLPModel):
         template = TensorDict({k: torch.zeros(1, d) for k, d in sizes.items()}, batch_size=[1])
         super().__init__(template, {"critic": CRITIC_KEYS}, "critic", 1, cfg.critic_hidden_dims, cfg.activation)
         self.height_scan_scale = cfg.height_scan_scale
-        self.height_scan_columns = input_columns(sizes, CRITIC_KEYS, HEIGHT_SCAN)
+        self.input_groups = input_groups(sizes, CRITIC_KEYS)
+        self.height_scan_columns = self.input_groups[HEIGHT_SCAN]
 
     def get_latent(self, obs: TensorDict, masks: torch.Tensor | None = None,
                    hidden_state: torch.Tensor | None = None) -> torch.Tensor:
@@ -177,9 +179,10 @@ class TeacherActor(PriorActor):
                                             "std_type": "scalar"})
         self.dims = dims
         self.height_scan_scale = cfg.height_scan_scale
-        self.height_scan_columns = input_columns(  # the latent is [o_t, v_t, m_t, phase]
+        self.input_groups = input_groups(  # the latent is [o_t, v_t, m_t, phase]
             {PROPRIO: dims.proprio, BASE_LIN_VEL: dims.base_lin_vel, HEIGHT_SCAN: dims.height_scan, PHASE: dims.phase},
-            [PROPRIO, BASE_LIN_VEL, HEIGHT_SCAN, PHASE], HEIGHT_SCAN)
+            [PROPRIO, BASE_LIN_VEL, HEIGHT_SCAN, PHASE])
+        self.height_scan_columns = self.input_groups[HEIGHT_SCAN]
         self.estimator = PrivilegedState(dims)
         self.detach_estimate = False
         self.estimate = None
@@ -198,10 +201,21 @@ class TeacherActor(PriorActor):
                           obs[PHASE]], dim=-1)
 
 
-def input_columns(sizes: dict[str, int], order: list[str], key: str) -> slice:
-    """Where `key` sits in the concatenation of `order` (sizes per key)."""
-    start = sum(sizes[k] for k in order[: order.index(key)])
-    return slice(start, start + sizes[key])
+def input_groups(sizes: dict[str, int], order: list[str]) -> dict[str, slice]:
+    """Where each key sits in the concatenation of `order` (sizes per key)."""
+    starts = np.cumsum([0] + [sizes[k] for k in order])
+    return {k: slice(int(starts[i]), int(starts[i + 1])) for i, k in enumerate(order)}
+
+
+def first_layer_input_norms(model: nn.Module) -> dict[str, float]:
+    """Mean L2 norm of the first layer's weight columns per input group (a model's `input_groups`), e.g.
+    {"height_scan": 0.61, ...}: whether training moved the weights on an input at all (stage B3's scan
+    columns sat at their initial norm for 880 iterations). Empty for models without input_groups."""
+    groups = getattr(model, "input_groups", None)
+    if not groups:
+        return {}
+    weight = model.mlp[0].weight.detach()
+    return {name: float(weight[:, cols].norm(dim=0).mean()) for name, cols in groups.items()}
 
 
 def rescale_height_scan_inputs(model: nn.Module, state_dict: dict[str, torch.Tensor], trained_scale: float,
