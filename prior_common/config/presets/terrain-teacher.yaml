@@ -17,6 +17,14 @@ rewards:
     # clearance over the step ahead: B4 lifted its feet 4-6 cm over the floor under them and caught
     # level-0 risers (5 cm) with its toes, then yawed along the stairs and fell sideways
     swing_height: {weight: -20.0, params: {target: 0.08, lookahead: 0.15}}
+    # the paper's gait weights (Table III), not cpu-small's 2-10x: the reference is flat-ground walking, and at
+    # gait_pos 1.0 a swing lifted the 0.1 m a riser needs costs half that term, so B4 turned along the
+    # stairs rather than climb them
+    gait_pos: {weight: 0.10, params: {lambda: 5.0}}
+    gait_vel: {weight: 0.05}
+    gait_delta: {weight: 0.05}
+    gait_ankle: {weight: 0.05}
+    gait_contact: {weight: 0.10}
 learner:
   actor: privileged
   proprio_history_length: 1
