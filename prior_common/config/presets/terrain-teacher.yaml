@@ -7,6 +7,11 @@ name: terrain-teacher
 env:
   num_envs: 384
   curriculum: true
+# Forward commands only, as Isaac Lab's humanoid rough-terrain configs (H1, G1: lin_vel_x 0-1, no lateral):
+# cpu-small's [-0.3, 1.0] asks a quarter of the envs in a pit of inverted stairs to climb out backwards
+commands:
+  lin_vel_x: [0.0, 1.0]
+  lin_vel_y: [-0.1, 0.1]
 terrain:
   # inverted stairs (climbing out of a pit) is the skill B4 lacked (level 0.1-0.2 against 1.1-1.6): more of the envs
   proportions: {pyramid_stairs: 0.2, inverted_stairs: 0.35, boxes: 0.2, plane: 0.1, gaps: 0.0}
