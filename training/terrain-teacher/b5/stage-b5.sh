@@ -1,7 +1,11 @@
 #!/usr/bin/env bash
-# Stage B5 of the terrain teacher (session 2026-12-21 b): B4's iteration 975 resumed with the preset's
-# swing_height lookahead (clearance over the step ahead, 0.15 m) and 35 % inverted stairs, levels from [0, 2];
-# from iteration 1101 (stopped and resumed) also the paper's gait-aware weights (commit 15f4a36).
+# Stage B5 of the terrain teacher (session 2026-12-21 b), resumed from B4's iteration 975 in steps, each a stop
+# and `--resume` with the preset as it was at that commit:
+#   976-1100  swing_height lookahead 0.15 m (clearance over the step ahead), 35 % inverted stairs (fcb5846)
+#   1101-     the paper's gait-aware weights (15f4a36)
+#   1426-     issue 18's cheaper update: 3 epochs x 2 mini-batches, precision auto (bf16 on AVX512-BF16)
+#   1801-     forward commands only (725c679)
+# Levels restart uniform in [0, 2] at every resumption.
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 export PYTHONPATH="$PWD"
@@ -9,5 +13,6 @@ mkdir -p runs/terrain-teacher-b5/checkpoints
 [ -f runs/terrain-teacher-b5/checkpoints/latest.pt ] || cp training/terrain-teacher/b4/latest.pt runs/terrain-teacher-b5/checkpoints/latest.pt
 .venv/bin/python -m prior_cli train --preset terrain-teacher --out runs/terrain-teacher-b5 --iterations 6000 --resume \
   --set learner.learning_rate=0.0001 --set learner.entropy_coef=0.002 --set learner.desired_kl=0.01 \
-  --set learner.precision=fp32 --set terrain.max_init_level=2 \
+  --set learner.precision=auto --set learner.num_learning_epochs=3 --set learner.num_mini_batches=2 \
+  --set terrain.max_init_level=2 \
   >> runs/terrain-teacher-b5.log 2>&1
