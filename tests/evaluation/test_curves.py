@@ -63,3 +63,32 @@ def test_training_mean_level_is_the_logged_level(curriculum_run):
     assert last["first_iteration"] == 2 and last["mean_level"] == pytest.approx(mean("terrain/level", [2, 3]), rel=1e-6)
     early = training_mean_level(run, until=1)
     assert early["iteration"] == 1 and early["mean_level"] == pytest.approx(logs[0]["terrain/level"], rel=1e-6)
+
+
+def test_curves_against_training_time_with_the_level_per_type(tmp_path):
+    """--x hours: each point at the run's summed iteration times (perf/iteration_s), so a stop between two
+    resumptions does not count; the per-type levels get their own panel."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    run = tmp_path / "teacher"
+    w = SummaryWriter(log_dir=str(run / "tensorboard"))
+    for it in range(1, 6):
+        w.add_scalar("perf/iteration_s", 36.0 * it, it)  # 0.01 h, 0.02 h, ...
+        w.add_scalar("terrain/level", 0.5 * it, it)
+        w.add_scalar("terrain/level/inverted_stairs", 0.1 * it, it)
+        w.add_scalar("terrain/level/plane", 1.0 * it, it)
+        w.add_scalar("train/mean_reward", float(it), it)
+    w.close()
+    c = run_curves(run)
+    assert c["training_hours"] == pytest.approx({1: 0.01, 2: 0.03, 3: 0.06, 4: 0.10, 5: 0.15})
+    assert set(c["levels_per_type"]) == {"inverted_stairs", "plane"}
+    assert c["levels_per_type"]["plane"][1] == [1.0, 2.0, 3.0, 4.0, 5.0]
+    out = tmp_path / "hours.png"
+    assert main(["curves", "--run", str(run), "--x", "hours", "--out", str(out)]) == 0
+    assert out.stat().st_size > 10_000
+    untimed = tmp_path / "untimed"  # logs without iteration times cannot be drawn against time
+    w = SummaryWriter(log_dir=str(untimed / "tensorboard"))
+    w.add_scalar("terrain/level", 1.0, 1)
+    w.close()
+    with pytest.raises(ValueError, match="perf/iteration_s"):
+        plot_curves([untimed], tmp_path / "u.png", x="hours")

@@ -26,10 +26,13 @@ def register(sub) -> None:
     p.add_argument("--out", default=None, help="also write the JSON result to this file")
     p.set_defaults(func=cmd_eval)
 
-    p = sub.add_parser("curves", help="mean reward and terrain level against iteration (Fig. 5) from TensorBoard logs")
+    p = sub.add_parser("curves", help="mean reward and terrain level (per type too) against iteration or "
+                       "training time (Fig. 5) from TensorBoard logs")
     p.add_argument("--run", action="append", required=True, help="run folder (repeatable: several runs, one figure)")
     p.add_argument("--label", action="append", default=None, help="legend label per --run (default: folder name)")
     p.add_argument("--title", default=None)
+    p.add_argument("--x", choices=("iteration", "hours"), default="iteration",
+                   help="x axis: the iteration, or each run's training time (the sum of its iteration times)")
     p.add_argument("--out", required=True, help="PNG file")
     p.set_defaults(func=cmd_curves)
 
@@ -163,7 +166,7 @@ def cmd_curves(args) -> int:
 
     if args.label and len(args.label) != len(args.run):
         raise ValueError(f"{len(args.label)} --label for {len(args.run)} --run")
-    out = plot_curves(args.run, args.out, labels=args.label, title=args.title)
+    out = plot_curves(args.run, args.out, labels=args.label, title=args.title, x=args.x)
     print(out)
     return 0
 

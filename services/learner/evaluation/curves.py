@@ -1,6 +1,6 @@
 """Training curves like the paper's Fig. 5: mean reward (top) and mean terrain level against
-iteration, and the velocity-tracking error below when the runs logged it; several runs on one
-figure, read from the TensorBoard event files LearnerRunner writes
+iteration or training time, the level per terrain type and the velocity-tracking error below when the
+runs logged them; several runs on one figure, read from the TensorBoard event files LearnerRunner writes
 (<run>/tensorboard/events.out.tfevents.*, one scalar per iteration, step = iteration).
 
 Tags (LearnerRunner._report): `train/mean_reward` (mean return of the last 100 finished episodes;
@@ -23,6 +23,7 @@ REWARD_TAGS = ("train/mean_reward", "/train/mean_reward")
 STEP_REWARD_TAGS = ("train/mean_step_reward", "/train/mean_step_reward")
 LEVEL_TAGS = ("terrain/level", "/terrain/level")
 TRACKING_TAGS = ("tracking/lin_vel_error", "/tracking/lin_vel_error")
+TIME_TAGS = ("perf/iteration_s", "/perf/iteration_s")
 LEVEL_WINDOW = 20  # iterations averaged for the training-end mean level
 
 
@@ -58,14 +59,39 @@ def _first(scalars: dict, tags: Sequence[str]):
 
 def run_curves(run: str | Path) -> dict:
     """{"reward": (steps, values), "reward_tag": tag, "level": (steps, values), "level_tag": tag,
-    "tracking": (steps, values) or None} of a run."""
+    "tracking": (steps, values) or None, "levels_per_type": {type: (steps, values)},
+    "training_hours": {step: hours} or None} of a run. training_hours is the run's own training time at the
+    end of each iteration, the running sum of its logged `perf/iteration_s` (stops between resumptions do
+    not count; an iteration that spans a SIGSTOP pause does)."""
     scalars = read_scalars(run)
     reward_tag, reward = _first(scalars, REWARD_TAGS)
     if reward is None:
         reward_tag, reward = _first(scalars, STEP_REWARD_TAGS)
     level_tag, level = _first(scalars, LEVEL_TAGS)
     _, tracking = _first(scalars, TRACKING_TAGS)
-    return {"reward": reward, "reward_tag": reward_tag, "level": level, "level_tag": level_tag, "tracking": tracking}
+    per_type = {tag.lstrip("/").removeprefix("terrain/level/"): series for tag, series in sorted(scalars.items())
+                if tag.lstrip("/").startswith("terrain/level/")}
+    hours = None
+    _, iteration_s = _first(scalars, TIME_TAGS)
+    if iteration_s is not None:
+        total, hours = 0.0, {}
+        for step, seconds in zip(*iteration_s):
+            total += seconds / 3600.0
+            hours[step] = total
+    return {"reward": reward, "reward_tag": reward_tag, "level": level, "level_tag": level_tag, "tracking": tracking,
+            "levels_per_type": per_type, "training_hours": hours}
+
+
+def _along(series, curves: dict, x: str):
+    """(x values, values) of a (steps, values) series: x = the iteration, or the run's training hours."""
+    steps, values = series
+    if x == "iteration":
+        return steps, values
+    hours = curves["training_hours"]
+    if hours is None:
+        raise ValueError("--x hours needs perf/iteration_s in the run's logs (runs before it was logged: use iteration)")
+    kept = [(hours[s], v) for s, v in zip(steps, values) if s in hours]
+    return [h for h, _ in kept], [v for _, v in kept]
 
 
 def training_mean_level(run: str | Path, last: int = LEVEL_WINDOW, until: int | None = None) -> dict | None:
@@ -91,38 +117,60 @@ def training_mean_level(run: str | Path, last: int = LEVEL_WINDOW, until: int | 
 
 
 def plot_curves(runs: Sequence[str | Path], out: str | Path, labels: Sequence[str] | None = None,
-                title: str | None = None, marks: dict[int, str] | None = None) -> Path:
-    """Mean reward, mean terrain level and (when logged) the velocity-tracking error against iteration
-    for each run, one figure (PNG); marks: {iteration: label} lines (a shipped checkpoint, a resume)."""
+                title: str | None = None, marks: dict[int, str] | None = None, x: str = "iteration") -> Path:
+    """Mean reward, mean terrain level, the level per terrain type (when runs logged more than one type) and
+    (when logged) the velocity-tracking error for each run, one figure (PNG), against the iteration or
+    (x="hours") each run's training time; marks: {iteration: label} lines (a shipped checkpoint, a resume)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.ticker import MaxNLocator
 
+    if x not in ("iteration", "hours"):
+        raise ValueError(f"x must be 'iteration' or 'hours', got {x!r}")
     labels = list(labels) if labels else [Path(r).name or str(r) for r in runs]
     curves = [run_curves(run) for run in runs]
     with_tracking = any(c["tracking"] is not None for c in curves)
-    fig, axes = plt.subplots(3 if with_tracking else 2, 1, figsize=(8, 9 if with_tracking else 6.5), sharex=True)
+    types = sorted({k for c in curves for k in c["levels_per_type"]})
+    with_types = len(types) > 1
+    rows = 2 + with_types + with_tracking
+    fig, axes = plt.subplots(rows, 1, figsize=(8, 2.25 + 2.25 * rows), sharex=True)
     ax_r, ax_l = axes[0], axes[1]
+    ax_t = axes[2] if with_types else None
+    ax_v = axes[-1] if with_tracking else None
     reward_tags = set()
-    for c, label in zip(curves, labels):
-        panels = [(ax_r, c["reward"]), (ax_l, c["level"])] + ([(axes[2], c["tracking"])] if with_tracking else [])
+    styles = ["-", "--", ":", "-."]
+    for i, (c, label) in enumerate(zip(curves, labels)):
+        panels = [(ax_r, c["reward"]), (ax_l, c["level"])] + ([(ax_v, c["tracking"])] if with_tracking else [])
         if c["reward"] is not None:
             reward_tags.add(c["reward_tag"].lstrip("/"))
         for ax, series in panels:
             if series is not None:
-                steps, values = series
-                ax.plot(steps, values, marker="." if len(steps) < 30 else None, label=label)
+                xs, values = _along(series, c, x)
+                ax.plot(xs, values, marker="." if len(xs) < 30 else None, label=label)
+        if with_types:
+            for j, kind in enumerate(types):
+                if kind in c["levels_per_type"]:
+                    xs, values = _along(c["levels_per_type"][kind], c, x)
+                    ax_t.plot(xs, values, color=f"C{j}", linestyle=styles[i % len(styles)],
+                              label=kind if len(curves) == 1 else f"{kind} ({label})")
     which = " / ".join(sorted(reward_tags)) or "no reward logged"
     ax_r.set_ylabel("mean reward" + (" per step" if reward_tags == {"train/mean_step_reward"} else ""))
     ax_r.set_title(title or "training curves", fontsize=11)
     ax_r.text(0.01, 0.97, which, transform=ax_r.transAxes, va="top", fontsize=8, color="0.4")
     ax_l.set_ylabel("mean terrain level")
+    if with_types:
+        ax_t.set_ylabel("terrain level per type")
+        ax_t.legend(fontsize=7, loc="upper left", ncol=2)
     if with_tracking:
-        axes[2].set_ylabel("mean |v − v_cmd| (m/s)")
-    axes[-1].set_xlabel("iteration")
-    axes[-1].xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax_v.set_ylabel("mean |v − v_cmd| (m/s)")
+    if x == "iteration":
+        axes[-1].set_xlabel("iteration")
+        axes[-1].xaxis.set_major_locator(MaxNLocator(integer=True))
+    else:
+        axes[-1].set_xlabel("training time (h: the sum of the run's iteration times)")
+    marks = marks if x == "iteration" else None  # marks are iterations
     for ax in axes:
         ax.grid(alpha=0.3)
         for iteration in marks or {}:
