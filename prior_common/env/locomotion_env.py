@@ -121,6 +121,15 @@ class LocomotionEnv:
         self._obs = self._observe()
         return self._obs
 
+    def terrain_levels(self) -> dict[str, list[int]] | None:
+        """The curriculum's state, each terrain type's env levels (a checkpoint keeps it); None without one."""
+        return self.curriculum.levels_per_type() if self.cfg.env.curriculum else None
+
+    def restore_terrain_levels(self, saved: dict[str, list[int]]) -> int:
+        """Put the envs at a run's saved levels (TerrainCurriculum.restore_levels); they move there at their
+        next reset (a resumed learner resets every env). Returns how many envs took a saved level."""
+        return self.curriculum.restore_levels(saved) if self.cfg.env.curriculum else 0
+
     def get_observations(self) -> dict[str, np.ndarray]:
         return self._obs
 

@@ -56,6 +56,30 @@ class TerrainCurriculum:
     def mean_level(self) -> float:
         return float(self.levels.mean()) if self.num_envs else 0.0
 
+    def levels_per_type(self) -> dict[str, list[int]]:
+        """Each terrain type's env levels, in env order: the curriculum's state (a checkpoint keeps it)."""
+        return {k: self.levels[mask].tolist() for k, mask in self._type_masks.items()}
+
+    def restore_levels(self, saved: dict[str, list[int]]) -> int:
+        """Levels of a run before (`levels_per_type`): a type with as many envs as saved takes them in order,
+        one with another count draws its envs' levels from the saved ones; a type not saved keeps its levels.
+        Levels past this grid's top are clipped to it. Returns how many envs took a saved level."""
+        if not isinstance(saved, dict):
+            raise ValueError(f"saved terrain levels must be a {{type: [level, ...]}} mapping, got {type(saved).__name__}")
+        restored = 0
+        for kind, levels in saved.items():
+            values = np.asarray(levels)
+            if values.ndim != 1 or values.size == 0 or not np.issubdtype(values.dtype, np.integer) or np.any(values < 0):
+                raise ValueError(f"saved terrain levels of {kind!r} must be a non-empty list of levels >= 0, got {levels!r}")
+            mask = self._type_masks.get(kind)
+            if mask is None:
+                continue
+            n = int(mask.sum())
+            picked = values if values.size == n else self.rng.choice(values, size=n)
+            self.levels[mask] = np.minimum(picked, self.grid.rows - 1)
+            restored += n
+        return restored
+
     def mean_level_per_type(self) -> dict[str, float]:
         """Mean level of the envs on each terrain type that has envs."""
         return {k: float(self.levels[mask].mean()) for k, mask in self._type_masks.items()}

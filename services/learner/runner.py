@@ -274,6 +274,9 @@ class LearnerRunner:
         ckpt.update(format=CHECKPOINT_FORMAT, iteration=self.iteration, learning_rate=float(self.alg.learning_rate),
                     learner_config=self.cfg.model_dump_json(), config=self.config_json,
                     obs_dims=self.dims.to_json(), torch_rng_state=torch.get_rng_state())
+        levels = self.env.terrain_levels() if hasattr(self.env, "terrain_levels") else None
+        if levels is not None:  # an in-process env's curriculum (sim servers keep their own across learner restarts)
+            ckpt["terrain_levels"] = levels
         if path is not None:
             return atomic_save(ckpt, path)
         assert self.out_dir is not None, "no out_dir: pass a path"
@@ -315,7 +318,8 @@ class LearnerRunner:
                            for model, key in ((self.actor, "actor_state_dict"), (self.critic, "critic_state_dict"))}}
 
     def load(self, path: str | Path) -> int:
-        """Restore models, optimiser, learning rate, RNG and the iteration count; returns the iteration."""
+        """Restore models, optimiser, learning rate, RNG, the iteration count and (an in-process env's)
+        terrain curriculum levels; returns the iteration."""
         ckpt = load_checkpoint(path, map_location=self.device)
         if ObsDims.from_json(ckpt["obs_dims"]) != self.dims:
             raise ValueError(f"checkpoint was trained on {ckpt['obs_dims']}, this env gives {self.dims.to_json()}")
@@ -325,6 +329,9 @@ class LearnerRunner:
             group["lr"] = self.alg.learning_rate
         torch.set_rng_state(ckpt["torch_rng_state"].cpu())
         self.iteration = int(ckpt["iteration"])
+        if ckpt.get("terrain_levels") and hasattr(self.env, "restore_terrain_levels"):
+            if self.env.restore_terrain_levels(ckpt["terrain_levels"]):
+                self._buffers_stale = True  # the envs go to their saved tiles: reset them before the next rollout
         return self.iteration
 
     # ---- one iteration ---------------------------------------------------------------------------

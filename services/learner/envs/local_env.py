@@ -42,6 +42,12 @@ class LocalVecEnv(ElasticVecEnv):
     def episode_length_buf(self) -> torch.Tensor:
         return torch.as_tensor(self.env.episode_length, device=self.device)
 
+    def terrain_levels(self) -> dict[str, list[int]] | None:
+        return self.env.terrain_levels()
+
+    def restore_terrain_levels(self, saved: dict[str, list[int]]) -> int:
+        return self.env.restore_terrain_levels(saved)
+
     def get_observations(self) -> TensorDict:
         return self._obs
 
