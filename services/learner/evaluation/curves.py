@@ -154,7 +154,7 @@ def plot_curves(runs: Sequence[str | Path], out: str | Path, labels: Sequence[st
                 if kind in c["levels_per_type"]:
                     xs, values = _along(c["levels_per_type"][kind], c, x)
                     ax_t.plot(xs, values, color=f"C{j}", linestyle=styles[i % len(styles)],
-                              label=kind if len(curves) == 1 else f"{kind} ({label})")
+                              label=kind if i == 0 else None)
     which = " / ".join(sorted(reward_tags)) or "no reward logged"
     ax_r.set_ylabel("mean reward" + (" per step" if reward_tags == {"train/mean_step_reward"} else ""))
     ax_r.set_title(title or "training curves", fontsize=11)
@@ -162,7 +162,10 @@ def plot_curves(runs: Sequence[str | Path], out: str | Path, labels: Sequence[st
     ax_l.set_ylabel("mean terrain level")
     if with_types:
         ax_t.set_ylabel("terrain level per type")
-        ax_t.legend(fontsize=7, loc="upper left", ncol=2)
+        ax_t.legend(fontsize=7, loc="upper left", ncol=len(types), framealpha=0.6)
+        if len(curves) > 1:
+            ax_t.text(0.99, 0.03, "   ".join(f"{styles[i % len(styles)]} {label}" for i, label in enumerate(labels)),
+                      transform=ax_t.transAxes, ha="right", va="bottom", fontsize=7, color="0.3")
     if with_tracking:
         ax_v.set_ylabel("mean |v − v_cmd| (m/s)")
     if x == "iteration":
