@@ -40,9 +40,9 @@ def cmd_train(args) -> int:
     latest = Path(args.out) / "checkpoints" / LATEST
     if args.resume and latest.exists():
         print(f"[train] resuming from {latest} at iteration {runner.load(latest)}")
-        if env.terrain_levels():
-            print("[train] terrain levels as saved: " + ", ".join(
-                f"{kind} {sum(v) / len(v):.2f}" for kind, v in env.terrain_levels().items()))
+        levels = env.terrain_levels()
+        if levels:
+            print("[train] terrain levels as saved: " + ", ".join(f"{k} {sum(v) / len(v):.2f}" for k, v in levels.items()))
     elif args.resume:
         print(f"[train] --resume: no {latest}, starting at iteration 0")
     if args.init and not (args.resume and latest.exists()):

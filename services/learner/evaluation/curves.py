@@ -57,6 +57,12 @@ def _first(scalars: dict, tags: Sequence[str]):
     return None, None
 
 
+def levels_per_type(scalars: dict) -> dict[str, tuple[list[int], list[float]]]:
+    """The `terrain/level/<type>` series of read_scalars' result, by type (either tag spelling)."""
+    return {tag.lstrip("/").removeprefix("terrain/level/"): series for tag, series in sorted(scalars.items())
+            if tag.lstrip("/").startswith("terrain/level/")}
+
+
 def run_curves(run: str | Path) -> dict:
     """{"reward": (steps, values), "reward_tag": tag, "level": (steps, values), "level_tag": tag,
     "tracking": (steps, values) or None, "levels_per_type": {type: (steps, values)},
@@ -69,8 +75,6 @@ def run_curves(run: str | Path) -> dict:
         reward_tag, reward = _first(scalars, STEP_REWARD_TAGS)
     level_tag, level = _first(scalars, LEVEL_TAGS)
     _, tracking = _first(scalars, TRACKING_TAGS)
-    per_type = {tag.lstrip("/").removeprefix("terrain/level/"): series for tag, series in sorted(scalars.items())
-                if tag.lstrip("/").startswith("terrain/level/")}
     hours = None
     _, iteration_s = _first(scalars, TIME_TAGS)
     if iteration_s is not None:
@@ -79,7 +83,7 @@ def run_curves(run: str | Path) -> dict:
             total += seconds / 3600.0
             hours[step] = total
     return {"reward": reward, "reward_tag": reward_tag, "level": level, "level_tag": level_tag, "tracking": tracking,
-            "levels_per_type": per_type, "training_hours": hours}
+            "levels_per_type": levels_per_type(scalars), "training_hours": hours}
 
 
 def _along(series, curves: dict, x: str):
@@ -102,16 +106,15 @@ def training_mean_level(run: str | Path, last: int = LEVEL_WINDOW, until: int | 
     "iterations" (how many were averaged), "window" (= last)}"""
     scalars = {tag.lstrip("/"): series for tag, series in read_scalars(run).items()}
 
-    def window(tag):
-        steps, values = scalars[tag]
+    def window(series):
+        steps, values = series
         return [(s, v) for s, v in zip(steps, values) if until is None or s <= until][-last:]
 
-    overall = window("terrain/level") if "terrain/level" in scalars else []
+    overall = window(scalars["terrain/level"]) if "terrain/level" in scalars else []
     if not overall:
         return None
     mean = lambda points: sum(v for _, v in points) / len(points)  # noqa: E731
-    per_type = {tag.removeprefix("terrain/level/"): window(tag) for tag in sorted(scalars)
-                if tag.startswith("terrain/level/")}
+    per_type = {kind: window(series) for kind, series in levels_per_type(scalars).items()}
     return {"mean_level": mean(overall), "per_type": {k: mean(p) for k, p in per_type.items() if p},
             "iteration": overall[-1][0], "first_iteration": overall[0][0], "iterations": len(overall), "window": last}
 

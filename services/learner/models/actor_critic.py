@@ -14,7 +14,8 @@ through the same code as PRIOR's actor. `build_actor` picks by the config.
 
 from __future__ import annotations
 
-import numpy as np
+from itertools import accumulate
+
 import torch
 import torch.nn as nn
 from rsl_rl.models import MLPModel
@@ -203,8 +204,8 @@ class TeacherActor(PriorActor):
 
 def input_groups(sizes: dict[str, int], order: list[str]) -> dict[str, slice]:
     """Where each key sits in the concatenation of `order` (sizes per key)."""
-    starts = np.cumsum([0] + [sizes[k] for k in order])
-    return {k: slice(int(starts[i]), int(starts[i + 1])) for i, k in enumerate(order)}
+    starts = list(accumulate((sizes[k] for k in order), initial=0))
+    return {k: slice(starts[i], starts[i + 1]) for i, k in enumerate(order)}
 
 
 def first_layer_input_norms(model: nn.Module) -> dict[str, float]:
