@@ -100,6 +100,12 @@ class CommandConfig(Strict):
     standing_fraction: float = Field(0.1, ge=0, le=1, description="Share of episodes commanded to stand still.")
     resample_s: float = Field(10.0, gt=0, description="Commands are resampled every this many seconds.")
     min_speed: float = Field(0.2, ge=0, description="Walking commands below this norm are set to zero (stand).")
+    heading_fraction: float = Field(
+        0.0, ge=0, le=1,
+        description="Share of walking commands that steer to a heading drawn uniformly in (-π, π] instead of a fixed "
+        "yaw rate: ω_z = clip(heading_stiffness · wrap(heading − yaw), ang_vel_z) every step (Isaac Lab's heading "
+        "command). A robot that turns away from an obstacle is then told to turn back.")
+    heading_stiffness: float = Field(0.5, gt=0, description="Heading command: yaw rate (rad/s) per rad of heading error.")
 
     _ranges = field_validator("lin_vel_x", "lin_vel_y", "ang_vel_z")(lambda v, info: _check_range(v, info.field_name))
 

@@ -20,6 +20,19 @@ def sample_commands(cfg: CommandConfig, n: int, rng: np.random.Generator) -> np.
     return cmd
 
 
+def sample_headings(cfg: CommandConfig, commands: np.ndarray, rng: np.random.Generator):
+    """(steered (n,) bool, heading (n,) rad): which walking commands steer to a heading, and the headings."""
+    walking = np.linalg.norm(commands[:, :2], axis=1) > 0
+    steered = walking & (rng.random(len(commands)) < cfg.heading_fraction)
+    return steered, rng.uniform(-np.pi, np.pi, size=len(commands))
+
+
+def heading_yaw_rate(cfg: CommandConfig, heading: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """The yaw-rate command that turns a base at `yaw` towards `heading`, within the ang_vel_z range."""
+    error = np.angle(np.exp(1j * (heading - yaw)))  # wrapped to (-π, π]
+    return np.clip(cfg.heading_stiffness * error, cfg.ang_vel_z[0], cfg.ang_vel_z[1])
+
+
 def integrate_commanded_pose(xy: np.ndarray, yaw: np.ndarray, commands: np.ndarray, dt: float):
     """One step of the pose a robot that tracked its commands exactly would have: (xy (n, 2), yaw (n,))."""
     yaw = yaw + commands[:, 2] * dt

@@ -15,7 +15,8 @@ from mujoco import batch as mjbatch
 
 from prior_common.config.schema import PriorConfig
 from prior_common.env import observations as O
-from prior_common.env.commands import commanded_distance, integrate_commanded_pose, sample_commands
+from prior_common.env.commands import (commanded_distance, heading_yaw_rate, integrate_commanded_pose, sample_commands,
+                                       sample_headings)
 from prior_common.env.randomization import DomainRandomizer
 from prior_common.env.rewards import StepState, compute_rewards
 from prior_common.env.scene import PARKED_HALF, PARKED_Z, build_scene
@@ -76,6 +77,8 @@ class LocomotionEnv:
         self.actions = np.zeros((n, 12))
         self.prev_actions = np.zeros((n, 12))
         self.commands = np.zeros((n, 3))
+        self.heading = np.zeros(n)  # target heading of the steered commands (rad)
+        self.steered = np.zeros(n, dtype=bool)  # ω_z of this env's command comes from its heading error
         self.episode_length = np.zeros(n, dtype=np.int64)
         self.episode_return = np.zeros(n)
         self.start_xy = np.zeros((n, 2))
@@ -167,7 +170,7 @@ class LocomotionEnv:
         self.ctrl[ids] = ctrl
         b.forward(ids)
 
-        self.commands[ids] = sample_commands(self.cfg.commands, ids.size, self.rng)
+        self._new_commands(ids)
         self.gait.reset(ids, phase=0.0, commands=self.commands[ids])
         self.actions[ids] = 0.0
         self.prev_actions[ids] = 0.0
@@ -226,6 +229,7 @@ class LocomotionEnv:
         finished_returns = self.episode_return[done_ids].copy()
         if done_ids.size:
             self.reset_ids(done_ids)
+        self._steer()
         self._obs = self._observe(done_ids)
         self._step_heights = self._step_kinematics = None
         info = {"log": log, "time_outs": timed_out & ~failed, "episode_return_done": finished_returns}
@@ -398,7 +402,21 @@ class LocomotionEnv:
         every = int(round(self.cfg.commands.resample_s / self.dt))
         ids = np.flatnonzero(self.episode_length % every == 0)
         if ids.size:
-            self.commands[ids] = sample_commands(self.cfg.commands, ids.size, self.rng)
+            self._new_commands(ids)
+
+    def _new_commands(self, ids: np.ndarray) -> None:
+        cfg = self.cfg.commands
+        self.commands[ids] = sample_commands(cfg, ids.size, self.rng)
+        if cfg.heading_fraction > 0:
+            self.steered[ids], self.heading[ids] = sample_headings(cfg, self.commands[ids], self.rng)
+            self._steer(ids)
+
+    def _steer(self, ids: np.ndarray | None = None) -> None:
+        """Set the yaw-rate command of steered envs from their heading error (every step, before observing)."""
+        ids = np.flatnonzero(self.steered) if ids is None else ids[self.steered[ids]]
+        if ids.size:
+            yaw = O.yaw_of(self.qpos[ids, 3:7])
+            self.commands[ids, 2] = heading_yaw_rate(self.cfg.commands, self.heading[ids], yaw)
 
     def _evaluate(self):
         cfg = self.cfg

@@ -4,7 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from prior_common.env.commands import commanded_distance, integrate_commanded_pose
+from prior_common.env.commands import commanded_distance, heading_yaw_rate, integrate_commanded_pose
 from prior_common.env import LocomotionEnv
 from prior_common.env import observations as O
 from prior_common.robot import constants as C
@@ -310,6 +310,34 @@ def test_commanded_pose_of_a_turning_command_curls():
         xy, yaw = integrate_commanded_pose(xy, yaw, cmd, 0.02)
     assert np.linalg.norm(xy) == pytest.approx(2 * abs(np.sin(5.0)), abs=0.01)
     assert commanded_distance(np.zeros((1, 2)), xy, cmd, np.zeros(1))[0] == pytest.approx(np.linalg.norm(xy))
+
+
+def test_heading_yaw_rate_turns_the_short_way_within_the_range():
+    cfg = make_config({"commands": {"ang_vel_z": [-0.5, 0.5], "heading_stiffness": 0.5}}).commands
+    heading = np.array([0.2, 3.0, -3.0, 0.0])
+    yaw = np.array([0.0, -3.0, 3.0, 0.0])
+    rate = heading_yaw_rate(cfg, heading, yaw)
+    # 0.2 rad to the left; 3 - (-3) = 6 rad is 0.28 rad clockwise the short way; the reverse; on heading
+    assert rate == pytest.approx([0.1, -0.5 * (2 * np.pi - 6.0), 0.5 * (2 * np.pi - 6.0), 0.0])
+    assert np.all(heading_yaw_rate(cfg, np.array([2.0, -2.0]), np.zeros(2)) == [0.5, -0.5])  # clipped
+
+
+def test_steered_commands_follow_the_heading_error_every_step():
+    """heading_fraction 1: every walking command's ω_z is the heading error's, recomputed as the base turns."""
+    cfg = make_config(PLANE, CLEAN, {"commands": {"heading_fraction": 1.0, "standing_fraction": 0.0, "min_speed": 0.0,
+                                                  "lin_vel_x": [0.5, 0.5], "ang_vel_z": [-1.0, 1.0]}})
+    env = LocomotionEnv(cfg, num_envs=4, seed=3)
+    obs = env.reset()
+    assert env.steered.all()
+    for _ in range(3):
+        yaw = O.yaw_of(env.qpos[:, 3:7])
+        assert env.commands[:, 2] == pytest.approx(heading_yaw_rate(cfg.commands, env.heading, yaw))
+        assert obs["proprio"][:, 8] == pytest.approx(env.commands[:, 2] * O.COMMAND_SCALE[2], abs=1e-6)  # what the policy reads
+        obs = env.step(np.zeros((4, 12)))[0]
+    assert np.ptp(env.commands[:, 2]) > 0  # each env steers to its own heading
+    off = LocomotionEnv(make_config(PLANE, CLEAN), num_envs=4, seed=3)
+    off.reset()
+    assert not off.steered.any()  # the default: fixed yaw-rate commands
 
 
 def test_a_robot_that_followed_a_turning_command_is_not_demoted():

@@ -12,6 +12,10 @@ env:
 commands:
   lin_vel_x: [0.0, 1.0]
   lin_vel_y: [-0.1, 0.1]
+  # Heading commands (Isaac Lab's): B6 walked circles on the centre platform of inverted stairs (ω_z 0 asked,
+  # 8 m walked, ending 1 m from the start) rather than climb; a fixed yaw-rate command let it turn away from the
+  # stairs for free, a heading tells it to turn back, and a straight path is one the curriculum can promote
+  heading_fraction: 0.8
 terrain:
   # inverted stairs (climbing out of a pit) is the skill B4 lacked (level 0.1-0.2 against 1.1-1.6): more of the envs
   proportions: {pyramid_stairs: 0.2, inverted_stairs: 0.35, boxes: 0.2, plane: 0.1, gaps: 0.0}

@@ -45,7 +45,8 @@ def eval_config(cfg: PriorConfig, terrains: Sequence[str], command: Sequence[flo
                     "cols": len(terrains), "max_boxes": max(1, max(tcfg.boxes_needed(k) for k in terrains))},
         "env": {"curriculum": False, "episode_s": float(seconds)},
         "commands": {"lin_vel_x": [vx, vx], "lin_vel_y": [vy, vy], "ang_vel_z": [wz, wz], "standing_fraction": 0.0,
-                     "min_speed": 0.0, "resample_s": float(seconds) + 1.0},
+                     "min_speed": 0.0, "resample_s": float(seconds) + 1.0,
+                     "heading_fraction": 0.0},
     }
     if not noise:
         over = deep_merge(over, noise_off())
