@@ -1,0 +1,13 @@
+#!/usr/bin/env bash
+# Stage B7 of the terrain teacher (session 2026-12-21 c): B6's iteration 2200 (training/terrain-teacher/b6/latest.pt,
+# its optimiser and curriculum levels) resumed with heading commands (commands.heading_fraction 0.8, 3ba43cf):
+# B6 circled the centre platform of inverted stairs instead of climbing out. Otherwise B6's settings.
+set -euo pipefail
+cd "$(dirname "$0")/../../.."
+export PYTHONPATH="$PWD"
+mkdir -p runs/terrain-teacher-b7/checkpoints
+[ -f runs/terrain-teacher-b7/checkpoints/latest.pt ] || cp training/terrain-teacher/b6/latest.pt runs/terrain-teacher-b7/checkpoints/latest.pt
+.venv/bin/python -m prior_cli train --preset terrain-teacher --out runs/terrain-teacher-b7 --iterations 8000 --resume \
+  --set learner.learning_rate=0.0001 --set learner.entropy_coef=0.005 --set learner.desired_kl=0.01 \
+  --set learner.precision=auto --set learner.num_learning_epochs=3 --set learner.num_mini_batches=2 \
+  >> runs/terrain-teacher-b7.log 2>&1
