@@ -23,6 +23,11 @@ terrain:
   max_boxes: 48
 rewards:
   terms:
+    # turning is what B6/B7 did instead of climbing: on level-0 inverted stairs (5 cm risers), asked for 0.5 m/s
+    # straight ahead, 9 of 12 episodes walked 8 m in circles on the centre platform (yaw rate ~0.4 rad/s), never
+    # touching a riser; the forward velocity is tracked in the base frame, so only the yaw term pays for it.
+    # At 2.5 (flat-blind's 1.0) circling costs what standing still does
+    track_ang_vel_z: {weight: 2.5}
     # clearance over the step ahead: B4 lifted its feet 4-6 cm over the floor under them and caught
     # level-0 risers (5 cm) with its toes, then yawed along the stairs and fell sideways
     swing_height: {weight: -20.0, params: {target: 0.08, lookahead: 0.15}}

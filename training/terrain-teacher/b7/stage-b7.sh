@@ -2,6 +2,7 @@
 # Stage B7 of the terrain teacher (session 2026-12-21 c): B6's iteration 2200 (training/terrain-teacher/b6/latest.pt,
 # its optimiser and curriculum levels) resumed with heading commands (commands.heading_fraction 0.8, 3ba43cf):
 # B6 circled the centre platform of inverted stairs instead of climbing out. Otherwise B6's settings.
+# Stopped at iteration 2700 and resumed (the same command) with track_ang_vel_z weight 2.5 in the preset: B7 still circled.
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 export PYTHONPATH="$PWD"
