@@ -28,6 +28,9 @@ rewards:
     # touching a riser; the forward velocity is tracked in the base frame, so only the yaw term pays for it.
     # At 2.5 (flat-blind's 1.0) circling costs what standing still does
     track_ang_vel_z: {weight: 2.5}
+    # and what climbing cost: a foot in contact within 6 cm of an edge pays every step of its stance, 12 of a
+    # tread's 30 cm; a B7 robot that climbed the 8 steps spent 266 foot-steps there (-10.6 of a return of ~25)
+    foot_edge: {weight: -0.5}
     # clearance over the step ahead: B4 lifted its feet 4-6 cm over the floor under them and caught
     # level-0 risers (5 cm) with its toes, then yawed along the stairs and fell sideways
     swing_height: {weight: -20.0, params: {target: 0.08, lookahead: 0.15}}
