@@ -3,7 +3,7 @@
 # its optimiser and curriculum levels) resumed with heading commands (commands.heading_fraction 0.8, 3ba43cf):
 # B6 circled the centre platform of inverted stairs instead of climbing out. Otherwise B6's settings.
 # Stopped at iteration 2700 and resumed (the same command) with track_ang_vel_z weight 2.5 in the preset: B7 still circled.
-# Stopped at 3050 and resumed with foot_edge -0.5 (from -2): still circling at 3019, and climbing paid ~10 of edge penalty.
+# Stopped at 3100 and resumed with foot_edge -0.5 (from -2): still circling at 3019, and climbing paid ~10 of edge penalty.
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 export PYTHONPATH="$PWD"
