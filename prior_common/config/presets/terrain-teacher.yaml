@@ -44,6 +44,14 @@ rewards:
     gait_contact: {weight: 0.10}
 learner:
   actor: privileged
+  # The stages' PPO settings (training/terrain-teacher/README.md): it is trained from stage A's DAgger
+  # weights, not from scratch (from scratch it learned to stand), so a small first step (1e-4: at the
+  # default 1e-3 the first update's KL was 0.77); issue 18's cheaper 3 x 2 update; entropy 0.005 with the
+  # noise restarted at 0.25 (stage B6)
+  learning_rate: 0.0001
+  entropy_coef: 0.005
+  num_learning_epochs: 3
+  num_mini_batches: 2
   proprio_history_length: 1
   # The scan in metres is ~0.1 on flat ground and a stair changes it by the riser height: at scale 1
   # stage B3's 880 iterations left the actor's scan weights at their initial norms (0.602 -> 0.607,
