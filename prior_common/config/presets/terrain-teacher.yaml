@@ -20,6 +20,10 @@ terrain:
   # inverted stairs (climbing out of a pit) is the skill B4 lacked (level 0.1-0.2 against 1.1-1.6): more of the envs
   proportions: {pyramid_stairs: 0.2, inverted_stairs: 0.35, boxes: 0.2, plane: 0.1, gaps: 0.0}
   cols: 20
+  # a 3 m centre square left room to walk circles at the foot of inverted stairs (B7: 10 of 12 level-0
+  # episodes did, a 1 m radius at 0.4 m/s, whatever the yaw weight); at 1.6 m the first riser is 0.3-1.3 m
+  # from any spawn and a turning robot meets a riser within a stride or two. 10 steps instead of 8
+  stairs_platform: 1.6
   max_boxes: 48
 rewards:
   terms:
