@@ -29,8 +29,8 @@ def test_shipped_config_matches_its_preset(name):
     ckpt = load_checkpoint(resolve_checkpoint(name))  # weights_only=True inside
     config = config_from_dict(json.loads(ckpt["config"]), f"shipped {name}").model_dump()
     preset = load_preset(name).model_dump()
-    # precision is the hardware's choice (auto), not the preset's: a run records what it resolved to
-    assert config["learner"].pop("precision") in ("fp32", "bf16") and preset["learner"].pop("precision") == "auto"
+    # precision is the hardware's choice (auto), not the preset's: a run records what it resolved to, or auto
+    assert config["learner"].pop("precision") in ("fp32", "bf16", "auto") and preset["learner"].pop("precision") == "auto"
     assert config == preset
 
 
