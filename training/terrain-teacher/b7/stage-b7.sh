@@ -9,7 +9,10 @@ set -euo pipefail
 cd "$(dirname "$0")/../../.."
 export PYTHONPATH="$PWD"
 mkdir -p runs/terrain-teacher-b7/checkpoints
-[ -f runs/terrain-teacher-b7/checkpoints/latest.pt ] || cp training/terrain-teacher/b6/latest.pt runs/terrain-teacher-b7/checkpoints/latest.pt
+# a fresh machine continues from the committed checkpoint (b7/latest.pt); B7 itself started from B6's
+start=training/terrain-teacher/b7/latest.pt
+[ -f "$start" ] || start=training/terrain-teacher/b6/latest.pt
+[ -f runs/terrain-teacher-b7/checkpoints/latest.pt ] || cp "$start" runs/terrain-teacher-b7/checkpoints/latest.pt
 .venv/bin/python -m prior_cli train --preset terrain-teacher --out runs/terrain-teacher-b7 --iterations 8000 --resume \
   --set learner.learning_rate=0.0001 --set learner.entropy_coef=0.005 --set learner.desired_kl=0.01 \
   --set learner.precision=auto --set learner.num_learning_epochs=3 --set learner.num_mini_batches=2 \
