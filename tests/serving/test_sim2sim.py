@@ -50,16 +50,16 @@ def test_shipped_flat_blind_walks_in_the_plain_mujoco_loop():
 
 
 def test_a_depth_policy_runs_with_our_own_depth_rendering():
-    with serving(PolicyService("cpu-small")) as endpoint:
+    with serving(PolicyService("perceptive")) as endpoint:
         out = sim2sim(endpoint, "--seconds", "1", "--no-realtime")
     report = out["report"]
-    assert out["modules"] == [] and report["steps"] == 50 and report["policy"]["checkpoint"] == "cpu-small"
+    assert out["modules"] == [] and report["steps"] == 50 and report["policy"]["checkpoint"] == "perceptive"
     assert report["episodes"] >= 1 and report["latency_ms"]["max"] > 0
 
 
 @pytest.mark.slow  # export-mjcf builds the whole terrain grid to take one tile (≈ 5 s, more on a busy CPU)
 def test_a_depth_policy_on_a_tile():
-    with serving(PolicyService("cpu-small")) as endpoint:
+    with serving(PolicyService("perceptive")) as endpoint:
         out = sim2sim(endpoint, "--seconds", "1", "--terrain", "pyramid_stairs", "--level", "2", "--no-realtime")
     report = out["report"]
     assert report["terrain"] == "pyramid_stairs" and report["level"] == 2 and report["steps"] == 50
