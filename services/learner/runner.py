@@ -323,7 +323,13 @@ class LearnerRunner:
         ckpt = load_checkpoint(path, map_location=self.device)
         if ObsDims.from_json(ckpt["obs_dims"]) != self.dims:
             raise ValueError(f"checkpoint was trained on {ckpt['obs_dims']}, this env gives {self.dims.to_json()}")
-        self.alg.load(self._at_this_height_scan_scale(ckpt), None, strict=True)
+        # a checkpoint kept in the repository may leave out the optimiser's state (Adam's moments are twice the
+        # weights): the run goes on with a fresh optimiser at the saved learning rate
+        has_optimizer = "optimizer_state_dict" in ckpt
+        if not has_optimizer:
+            print(f"[learner] {path}: no optimiser state saved, resuming with a fresh optimiser", flush=True)
+        self.alg.load(self._at_this_height_scan_scale(ckpt), {"actor": True, "critic": True, "optimizer": has_optimizer,
+                                                              "iteration": True}, strict=True)
         self.alg.learning_rate = float(ckpt["learning_rate"])
         for group in self.alg.optimizer.param_groups:
             group["lr"] = self.alg.learning_rate

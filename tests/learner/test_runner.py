@@ -57,6 +57,27 @@ def test_checkpoint_resume_continues_the_iteration_count_with_identical_weights(
     runner.close()
 
 
+def test_a_checkpoint_without_optimiser_state_resumes_with_a_fresh_optimiser(tmp_path, capsys):
+    """A run's checkpoint committed to the repository may drop Adam's moments (twice the weights' size)."""
+    runner = small_runner(num_envs=4)
+    runner.learn(2)
+    ckpt = runner.save(tmp_path / "full.pt")
+    trimmed = {k: v for k, v in torch.load(ckpt, weights_only=True).items() if k != "optimizer_state_dict"}
+    torch.save(trimmed, tmp_path / "trimmed.pt")
+
+    resumed = small_runner(num_envs=4, seed=7)
+    assert resumed.load(tmp_path / "trimmed.pt") == 2
+    assert "no optimiser state saved" in capsys.readouterr().out
+    for (name, x), (_, y) in zip(runner.actor.state_dict().items(), resumed.actor.state_dict().items()):
+        assert torch.equal(x, y), name
+    assert not resumed.alg.optimizer.state_dict()["state"]  # fresh: no moments yet
+    assert resumed.alg.optimizer.param_groups[0]["lr"] == pytest.approx(runner.alg.learning_rate)
+    resumed.learn(1)
+    assert resumed.iteration == 3
+    resumed.close()
+    runner.close()
+
+
 def test_elastic_membership_rebuilds_and_drops_dead_columns():
     # sync 2 (iteration 2): 4 -> 6 envs; sync 3: columns 1 and 4 die during the rollout.
     env = SyntheticVecEnv(4, schedule={2: 6}, kills={3: [1, 4]})
