@@ -131,6 +131,11 @@ class LearnerConfig(BaseModel):
         "is several times slower: services/learner/precision.py)")
     device: Literal["auto", "cpu", "cuda"] = Field(default="auto", description="auto = cuda when available")
     num_threads: int | None = Field(default=None, description="torch intra-op threads (None = torch default)")
+    update_threads: int | None = Field(
+        default=None, ge=1, description="torch intra-op threads during an in-turn update (None = num_threads): an "
+        "in-process sim's pool and the sim servers idle while the learner updates, so on a machine with cores to "
+        "spare the update may take more than collection, whose inference shares the cores with the sim. With "
+        "learner.overlap the update runs beside collection and keeps num_threads")
     overlap: bool = Field(
         default=False, description="collect the next rollout (a background thread, a copy of the weights from "
         "before the update) while PPO updates on the last one: one iteration of policy lag, the ratio is "

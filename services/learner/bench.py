@@ -3,7 +3,8 @@
 inference_steps_per_s   env steps per second through InferencePolicy.act (histories, estimator, GRU,
                         actor, Gaussian sample) for N envs at once
 update_samples_per_s    rollout samples (N x num_steps_per_env) per second of PriorPPO.update, all
-                        epochs and mini-batches included (i.e. samples / update wall time)
+                        epochs and mini-batches included (i.e. samples / update wall time), at
+                        update_threads torch threads (learner.update_threads; threads.py)
 *_bf16                  the same under torch.autocast(bfloat16)
 bytes_per_sample        host bytes the rollout storage holds per env step (depth fp16, frames once)
 cpu_model, cpu_flags    the CPU and its flags that decide the speed (AVX2, AVX-512, AMX; precision.py)
@@ -41,6 +42,7 @@ from prior_common.config.learner import LearnerConfig
 from services.learner.runner import LearnerRunner, resolve_device
 from services.learner.envs.synthetic_env import SyntheticVecEnv
 from services.learner.precision import SlowPrecisionWarning, cpu_info, resolve_precision
+from services.learner.threads import update_threads
 
 SOURCE_ROOT = Path(__file__).resolve().parents[2]  # the tree this bench runs from (prior_cli's parent)
 
@@ -79,7 +81,9 @@ def bench_learner(num_envs: int = 1024, cfg: LearnerConfig | None = None, infere
     device = "cuda" if base.device in ("auto", "cuda") and torch.cuda.is_available() else "cpu"
     result.update(envs=num_envs, num_steps_per_env=base.num_steps_per_env, num_learning_epochs=base.num_learning_epochs,
                   num_mini_batches=base.num_mini_batches, use_depth=base.use_depth, device=device,
-                  torch_threads=torch.get_num_threads(), **hardware(base.device))
+                  torch_threads=torch.get_num_threads(),
+                  update_threads=update_threads(base) or base.num_threads or torch.get_num_threads(),
+                  **hardware(base.device))
     return result
 
 
@@ -216,12 +220,23 @@ def register_bench(bench_subparsers) -> None:
     p.set_defaults(func=cmd_bench_learner)
 
 
+def comparison_overrides(args) -> list[str]:
+    """--baseline's --set list: a distillation preset is timed as PPO on both sides (as without --baseline;
+    a commit from before the teacher was shipped could not load it)."""
+    from prior_common.config.cli_args import load_config
+
+    overrides = list(args.overrides)
+    if load_config(args).learner.algorithm != "ppo":
+        overrides.append("learner.algorithm=ppo")
+    return overrides
+
+
 def cmd_bench_learner(args) -> int:
     from prior_common.config.cli_args import load_config
 
     if args.baseline:
         log = None if args.json else (lambda line: print(line, file=sys.stderr, flush=True))
-        argv = bench_argv(args.envs, args.inference_steps, args.preset, args.overrides)
+        argv = bench_argv(args.envs, args.inference_steps, args.preset, comparison_overrides(args))
         result = compare_with_baseline(args.baseline, argv, max(1, args.repeat), log=log)
         print(json.dumps(result) if args.json else json.dumps(result, indent=2))
         return 0

@@ -51,6 +51,7 @@ from services.learner.algorithms.storage import TEACHER_ACTIONS, PriorRolloutSto
 from services.learner.envs.base import ElasticVecEnv
 from services.learner.overlap import LaggedActing
 from services.learner.precision import with_resolved_precision
+from services.learner.threads import torch_threads, update_threads
 
 IterationCallback = Callable[[dict[str, Any]], None]
 EstimatesCallback = Callable[[np.ndarray, np.ndarray], None]
@@ -126,6 +127,7 @@ class LearnerRunner:
         self.wait_for_envs_s = wait_for_envs_s
         self.device = resolve_device(cfg.device)
         self.cfg = cfg = with_resolved_precision(cfg, self.device, log=print if print_progress else None)
+        self._update_threads = update_threads(cfg)
         if cfg.num_threads:
             torch.set_num_threads(cfg.num_threads)
         torch.manual_seed(cfg.seed if cfg.seed is not None else 1)
@@ -400,7 +402,8 @@ class LearnerRunner:
         self.alg.storage = rollout.storage
         if isinstance(self.alg, PriorDistillation):
             self.alg.iteration = self.iteration
-        losses = self.alg.update()
+        with torch_threads(self._update_threads):
+            losses = self.alg.update()
         self.iteration += 1
         return losses, time.perf_counter() - start
 

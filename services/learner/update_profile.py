@@ -27,6 +27,7 @@ from services.learner.envs.synthetic_env import SyntheticVecEnv
 from services.learner.models.actor_critic import PriorActor
 from services.learner.models.obs_layout import DEPTH_HISTORY, PROPRIO_HISTORY
 from services.learner.runner import LearnerRunner
+from services.learner.threads import torch_threads, update_threads
 
 
 def _collect(runner: LearnerRunner) -> None:
@@ -88,6 +89,12 @@ def update_breakdown(cfg: LearnerConfig, num_envs: int, seed: int = 0) -> dict[s
     runner = LearnerRunner(env, cfg, print_progress=False)
     alg = runner.alg
     runner._obs, _ = runner._iteration(runner._obs)  # warm-up of every path
+    with torch_threads(update_threads(cfg)):  # every part at the update's threads (threads.py)
+        return _breakdown(runner, cfg, num_envs)
+
+
+def _breakdown(runner: LearnerRunner, cfg: LearnerConfig, num_envs: int) -> dict[str, Any]:
+    alg = runner.alg
 
     def update(symmetry: float) -> float:
         alg.symmetry_coef = symmetry

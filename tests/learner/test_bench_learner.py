@@ -81,3 +81,11 @@ def test_a_distillation_preset_is_timed_as_ppo_and_says_so(capsys):
     assert rc == 0 and result["algorithm"] == "ppo" and result["preset_algorithm"] == "distillation"
     assert result["use_depth"] is True and result["update_samples_per_s"] > 0
     assert "distillation -> ppo" in err
+
+
+def test_a_baseline_comparison_of_a_distillation_preset_times_both_sides_as_ppo():
+    from argparse import Namespace
+
+    perceptive = Namespace(preset="perceptive", overrides=["learner.num_steps_per_env=2"])
+    assert bench.comparison_overrides(perceptive) == ["learner.num_steps_per_env=2", "learner.algorithm=ppo"]
+    assert bench.comparison_overrides(Namespace(preset="flat-blind", overrides=[])) == []
