@@ -5,7 +5,7 @@ sim servers on the same machine), so torch keeps to num_threads there: its OpenM
 otherwise compete with the sim's. While the learner updates in turn the sim waits, so the update may
 take more threads: update_threads (None: num_threads). With learner.overlap the update runs beside the
 next collection and keeps num_threads. Not the default: on the 2-core machines here a second thread
-made the depth presets' update slower, not faster (README, "Training throughput").
+did not pay for the depth presets' update (fp32 ≈ 1.1×, bf16 ≈ 0.93×; README, "Where the update's time goes").
 """
 
 from __future__ import annotations
