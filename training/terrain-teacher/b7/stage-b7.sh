@@ -5,6 +5,7 @@
 # Stopped at iteration 2700 and resumed (the same command) with track_ang_vel_z weight 2.5 in the preset: B7 still circled.
 # Stopped at 3100 and resumed with foot_edge -0.5 (from -2): still circling at 3019, and climbing paid ~10 of edge penalty.
 # Stopped at 3400 and resumed with terrain.stairs_platform 1.6 (from 3 m): at 3325 10 of 12 still circled the platform.
+# Resumed 2026-12-21 23:42 UTC from 5250 (a fresh machine: the committed latest.pt) at fb64d7d, stopped at 5575 (mean level 3.67).
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 export PYTHONPATH="$PWD"
