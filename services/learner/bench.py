@@ -81,8 +81,8 @@ def bench_learner(num_envs: int = 1024, cfg: LearnerConfig | None = None, infere
     device = "cuda" if base.device in ("auto", "cuda") and torch.cuda.is_available() else "cpu"
     result.update(envs=num_envs, num_steps_per_env=base.num_steps_per_env, num_learning_epochs=base.num_learning_epochs,
                   num_mini_batches=base.num_mini_batches, use_depth=base.use_depth, device=device,
-                  torch_threads=torch.get_num_threads(),
-                  update_threads=update_threads(base) or base.num_threads or torch.get_num_threads(),
+                  torch_threads=torch.get_num_threads(),  # collection's: the runner set them
+                  update_threads=update_threads(base) or torch.get_num_threads(),
                   **hardware(base.device))
     return result
 

@@ -87,7 +87,6 @@ def update_breakdown(cfg: LearnerConfig, num_envs: int, seed: int = 0) -> dict[s
     cfg = cfg.model_copy(update={"device": "cpu"})
     env = SyntheticVecEnv(num_envs, depth_shape=(36, 64) if cfg.use_depth else None, episode_length=200, seed=seed)
     runner = LearnerRunner(env, cfg, print_progress=False)
-    alg = runner.alg
     runner._obs, _ = runner._iteration(runner._obs)  # warm-up of every path
     with torch_threads(update_threads(cfg)):  # every part at the update's threads (threads.py)
         return _breakdown(runner, cfg, num_envs)
