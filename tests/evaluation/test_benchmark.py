@@ -35,6 +35,7 @@ def test_standing_pose_on_the_plane_through_the_cli(capsys):
     plane = result["plane"]
     assert plane["success_rate"] == 0.0 and plane["success_rate_top"] == 0.0
     assert plane["fall_rate"] == 0.0 and result["fall_rate"] == 0.0
+    assert plane["fall_reasons"] == {} and plane["stall_rate"] == 1.0  # stood: neither fell nor got there
     assert plane["episodes"] == 2 and plane["mean_episode_s"] == pytest.approx(4.0)
     assert result["mean_vel_error"] < 0.1
     assert plane["mean_progress"] < 0.2  # settles a few cm, then stands
@@ -100,6 +101,11 @@ def test_a_collapsing_controller_falls():
     assert result["plane"]["fall_rate"] == 1.0 and result["fall_rate"] == 1.0
     assert result["plane"]["success_rate"] == 0.0
     assert result["plane"]["mean_episode_s"] < 1.0
+    # every fall is put down to the terminations it met, and a fall is not a stall
+    reasons = result["plane"]["fall_reasons"]
+    assert reasons and set(reasons) <= {"base_contact", "tilt", "low_base", "diverged"}
+    assert max(reasons.values()) <= 1.0 and sum(reasons.values()) >= 1.0
+    assert result["plane"]["stall_rate"] == 0.0
 
 
 def test_checkpoint_through_inference_policy(tmp_path, capsys):

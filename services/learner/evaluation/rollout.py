@@ -7,7 +7,9 @@ Each env runs exactly one episode; the first episode of every env is the only on
 
 Metrics (per terrain type and level, and overall)
 -------------------------------------------------
-success_rate, fall_rate (share of episodes ending in a failure termination), mean_reward (env reward per
+success_rate, fall_rate (share of episodes ending in a failure termination), fall_reasons (per failure
+termination, e.g. tilt or base_contact, the share of episodes it ended; one fall can meet several),
+stall_rate (share of episodes that neither fell nor reached the far region: stopped or too slow), mean_reward (env reward per
 control step, the training reward incl. all terms), mean_return (per episode), mean_vel_error
 (mean |v_xy − v_cmd_xy| in m/s, base frame, per control step), mean_vel_error_1s (the same with v the
 base's mean velocity over consecutive 1 s windows, heading frame: tracking without the within-stride
@@ -82,6 +84,7 @@ class EpisodeRecords:
     height_points: np.ndarray
     robot_mass: float
     dt: float
+    fall_reasons: dict = field(default_factory=dict)  # termination name -> (N,) bool, the reasons a fall met
     extra: dict = field(default_factory=dict)
 
     @property
@@ -108,6 +111,8 @@ class EpisodeRecords:
             "episodes": n,
             "success_rate": float(self.success[m].mean()),
             "fall_rate": float(self.fell[m].mean()),
+            "fall_reasons": {k: float(v[m].mean()) for k, v in self.fall_reasons.items() if v[m].any()},
+            "stall_rate": float((~self.reached[m] & ~self.fell[m]).mean()),
             "mean_reward": ratio(self.reward, self.steps),
             "mean_return": float(self.reward[m].mean()),
             "mean_vel_error": ratio(self.vel_error, self.alive_steps),
@@ -172,12 +177,14 @@ def evaluate(env, policy_fn: PolicyFn, steps: int | None = None, plane_distance:
             rec.height_sq[active] += sq.sum(axis=1)[active]
             rec.height_points[active] += sq.shape[1]
         a = np.clip(np.nan_to_num(actions.astype(np.float64)), -clip, clip)
-        obs, reward, terminated, truncated, _ = env.step(actions)
+        obs, reward, terminated, truncated, info = env.step(actions)
         done = terminated | truncated
         act = active.copy()
         rec.steps[act] += 1
         rec.reward[act] += reward[act]
         rec.fell[act & terminated] = True
+        for name, met in info.get("terminations", {}).items():
+            rec.fall_reasons.setdefault(name, np.zeros(n, dtype=bool))[act & terminated & met] = True
         if t > 0:
             rec.action_rate[act] += np.sum((a[act] - prev_action[act]) ** 2, axis=1)
             rec.action_count[act] += 1
