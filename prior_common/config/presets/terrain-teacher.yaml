@@ -30,8 +30,16 @@ rewards:
     # turning is what B6/B7 did instead of climbing: on level-0 inverted stairs (5 cm risers), asked for 0.5 m/s
     # straight ahead, 9 of 12 episodes walked 8 m in circles on the centre platform (yaw rate ~0.4 rad/s), never
     # touching a riser; the forward velocity is tracked in the base frame, so only the yaw term pays for it.
-    # At 2.5 (flat-blind's 1.0) circling costs what standing still does
-    track_ang_vel_z: {weight: 2.5}
+    # At 2.5 (flat-blind's 1.0) circling cost what standing still did; the 1.6 m platform below is what ended it.
+    # B8: 1.5, and the velocity 3.0 (flat-blind's 2.0): B7 stood 0.2-0.3 m short of the first drop of every
+    # level-2 and level-4 pyramid for the whole 20 s (0 falls), earning the yaw term in full: standing paid ~2.7
+    # of walking's ~4.5 per step. Within 2,200 iterations B8 descended: level-0 pyramid success 0.40 -> 0.95
+    track_ang_vel_z: {weight: 1.5}
+    track_lin_vel_xy: {weight: 3.0}
+    # B9: 0 (from -1), as Isaac Lab's H1 and G1 rough-terrain configs: a stair moves the base up or down, and on
+    # level-3/4 pyramids B8's descents earned 0.033 per step against 0.039 for standing at the top, lin_vel_z
+    # -0.0025 of the difference. Within 600 iterations inverted stairs' level went 4.6 -> 5.2
+    lin_vel_z: {weight: 0.0}
     # and what climbing cost: a foot in contact within 6 cm of an edge pays every step of its stance, 12 of a
     # tread's 30 cm; a B7 robot that climbed the 8 steps spent 266 foot-steps there (-10.6 of a return of ~25)
     foot_edge: {weight: -0.5}
