@@ -17,6 +17,7 @@ from services.learner.evaluation.report import jsonable, markdown_table
 from services.learner.evaluation.rollout import evaluate, standing_policy
 from services.learner.evaluation.success import success_rule
 from services.learner.evaluation.tile_env import make_tile_env
+from prior_common.env.terminations import TERMINATION_FUNCTIONS
 from tests.evaluation.helpers import SMALL_ARGS, SMALL_BLIND, Teleport, blind_config, train_tiny
 
 REQUIRED = {"training_mean_level", "curriculum_probe_level", "mean_reward", "fall_rate", "mean_vel_error"}
@@ -103,7 +104,7 @@ def test_a_collapsing_controller_falls():
     assert result["plane"]["mean_episode_s"] < 1.0
     # every fall is put down to the terminations it met, and a fall is not a stall
     reasons = result["plane"]["fall_reasons"]
-    assert reasons and set(reasons) <= {"base_contact", "tilt", "low_base", "diverged"}
+    assert reasons and set(reasons) <= set(TERMINATION_FUNCTIONS)
     assert max(reasons.values()) <= 1.0 and sum(reasons.values()) >= 1.0
     assert result["plane"]["stall_rate"] == 0.0
 

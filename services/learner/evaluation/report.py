@@ -70,8 +70,8 @@ def format_report(result: dict) -> str:
     lines.append("")
     lines.append(markdown_table(PAPER_HEADER + EXTRA_HEADER, [paper_row(result)]))
     lines.append("")
-    header = ["Terrain", "Level", "Success", "Falls", "Fall reasons", "Stalls", "Reward/step", "Vel err", "Vel err 1 s", "Progress (m)", "Joint RMSE",
-              "Slip", "Clearance", "CoT", "Action rate", "Training level", "Probe level"]
+    header = ["Terrain", "Level", "Success", "Falls", "Fall reasons", "Stalls", "Reward/step", "Vel err", "Vel err 1 s",
+              "Progress (m)", "Joint RMSE", "Slip", "Clearance", "CoT", "Action rate", "Training level", "Probe level"]
     rows = []
     for k in EVAL_TERRAINS:
         if k not in result:
@@ -80,8 +80,8 @@ def format_report(result: dict) -> str:
         groups = [(e["level"], e)] + ([(e["top_level"], e["top"])] if "top" in e else [])
         for lv, g in groups:
             reasons = ", ".join(f"{name} {share:.2f}" for name, share in g.get("fall_reasons", {}).items()) or "–"
-            rows.append([k, str(lv), g["success_rate"], g["fall_rate"], reasons, g.get("stall_rate"), g["mean_reward"], g["mean_vel_error"],
-                         g.get("mean_vel_error_1s"), g["mean_progress"], g["joint_rmse"], g["foot_slip"], g["foot_clearance"],
+            rows.append([k, str(lv), g["success_rate"], g["fall_rate"], reasons, g.get("stall_rate"), g["mean_reward"],
+                         g["mean_vel_error"], g.get("mean_vel_error_1s"), g["mean_progress"], g["joint_rmse"], g["foot_slip"], g["foot_clearance"],
                          g["cost_of_transport"], g["action_smoothness"], e.get("training_mean_level"),
                          e.get("curriculum_probe_level")])
     lines.append(markdown_table(header, rows))

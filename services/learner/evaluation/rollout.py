@@ -9,8 +9,8 @@ Metrics (per terrain type and level, and overall)
 -------------------------------------------------
 success_rate, fall_rate (share of episodes ending in a failure termination), fall_reasons (per failure
 termination, e.g. tilt or base_contact, the share of episodes it ended; one fall can meet several),
-stall_rate (share of episodes that neither fell nor reached the far region: stopped or too slow), mean_reward (env reward per
-control step, the training reward incl. all terms), mean_return (per episode), mean_vel_error
+stall_rate (share of episodes that neither fell nor reached the far region: stopped or too slow),
+mean_reward (env reward per control step, the training reward incl. all terms), mean_return (per episode), mean_vel_error
 (mean |v_xy − v_cmd_xy| in m/s, base frame, per control step), mean_vel_error_1s (the same with v the
 base's mean velocity over consecutive 1 s windows, heading frame: tracking without the within-stride
 swing of the base), mean_yaw_rate_error (rad/s), mean_yaw_rate_bias (the signed mean of ω_z − ω_z,cmd, rad/s:
