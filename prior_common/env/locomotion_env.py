@@ -192,8 +192,9 @@ class LocomotionEnv:
     def step(self, actions: np.ndarray):
         """One control step of every env: (obs, reward, terminated, truncated, info). Done envs are reset in
         place (their obs is the new episode's first). info: "log" (scalar means over the batch), "time_outs",
-        "episode_return_done" (the returns of the envs done, in env order) and "terminations" (name -> (N,) bool,
-        the failure terminations each env met this step, before its reset)."""
+        "episode_return_done" (the returns of the envs done, in env order), "terminations" (name -> (N,) bool,
+        the failure terminations each env met this step, before its reset) and "reward_terms" (name -> (N,),
+        each weighted reward term of this step; they sum to the reward unless rewards.only_positive clips it)."""
         cfg, n = self.cfg, self.num_envs
         actions = np.asarray(actions, dtype=np.float64).reshape(n, 12)
         bad = ~np.all(np.isfinite(actions), axis=1)
@@ -237,7 +238,7 @@ class LocomotionEnv:
         self._obs = self._observe(done_ids)
         self._step_heights = self._step_kinematics = None
         info = {"log": log, "time_outs": timed_out & ~failed, "episode_return_done": finished_returns,
-                "terminations": reasons}
+                "terminations": reasons, "reward_terms": parts}
         return self._obs, reward.astype(np.float32), failed, timed_out & ~failed, info
 
     # ---- terrain ------------------------------------------------------------------------------

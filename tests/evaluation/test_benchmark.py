@@ -232,3 +232,33 @@ def test_report_is_strict_json_and_aligned_markdown():
 def test_the_package_names_resolve():
     for name in evaluation.__all__:
         getattr(evaluation, name)
+
+
+def test_reward_by_outcome_splits_what_each_outcome_is_paid(capsys):
+    """Half the envs stand, half collapse: the fallers' per-term pay carries the termination penalty, the
+    standers' none, and each outcome's terms add up to its reward per step (only_positive is off)."""
+    cfg = blind_config()
+    s = EvalSettings(terrains=("plane",), episodes=4, command=(0.5, 0, 0), seconds=2.0, noise=False,
+                     curriculum_episodes=0, top_level=False, by_outcome=True)
+
+    def half_collapse(n):
+        actions = np.zeros((n, 12), np.float32)
+        actions[n // 2:] = 4.0
+        return lambda obs: actions
+
+    result = evaluate_policy(cfg, half_collapse, s)
+    outcomes = result["plane"]["reward_by_outcome"]
+    assert set(outcomes) == {"fell", "stalled"}  # nobody walked 3.9 m in 2 s
+    assert outcomes["fell"]["episodes"] == 2 and outcomes["stalled"]["episodes"] == 2
+    assert outcomes["fell"]["terms_per_step"]["termination"] < 0.0
+    assert outcomes["stalled"]["terms_per_step"]["termination"] == 0.0
+    for o in outcomes.values():
+        assert sum(o["terms_per_step"].values()) == pytest.approx(o["reward_per_step"], rel=1e-5)  # the reward is float32
+    assert outcomes["stalled"]["reward_per_step"] > outcomes["fell"]["reward_per_step"]
+
+    rc = main(["eval", "--controller", "standing", "--preset", "flat-blind", *SMALL_ARGS, "--no-noise",
+               "--terrain", "plane", "--episodes", "2", "--seconds", "1", "--curriculum-episodes", "0",
+               "--no-top", "--by-outcome"])
+    out = capsys.readouterr().out
+    assert rc == 0 and "plane, level 1: reward per control step by outcome" in out
+    assert "| stalled " in out and "track_lin_vel_xy" in out

@@ -58,6 +58,7 @@ class EvalSettings:
     curriculum_envs: int = 32
     num_threads: int | None = None  # MuJoCo threads; None: the config's
     torch_threads: int | None = 1  # for the policy's forward pass (a small MLP/CNN; None: torch's default)
+    by_outcome: bool = False  # reward per term for the episodes that succeeded, fell and stalled
 
     def __post_init__(self):
         self.terrains = tuple(self.terrains)
@@ -146,9 +147,9 @@ def evaluate_policy(cfg: PriorConfig, policy_factory: PolicyFactory, settings: E
 
     result: dict[str, Any] = {}
     for k in s.terrains:
-        entry = rec.summary((kinds == k) & (lvls == level))
+        entry = rec.summary((kinds == k) & (lvls == level), by_outcome=s.by_outcome)
         entry["level"] = level
-        top_summary = rec.summary((kinds == k) & (lvls == top)) if top in levels else entry
+        top_summary = rec.summary((kinds == k) & (lvls == top), by_outcome=s.by_outcome) if top in levels else entry
         entry["success_rate_top"] = top_summary["success_rate"]
         entry["fall_rate_top"] = top_summary["fall_rate"]
         entry["top_level"] = top

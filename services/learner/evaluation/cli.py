@@ -102,6 +102,9 @@ def _add_eval_args(p, prefix: str = "", skip: tuple[str, ...] = (), probe_episod
       help=f"episode lengths of the curriculum probe (curriculum_probe_level: envs from uniform start levels; "
            f"not the training's Mean Level), 0: skip (default {probe_episodes:g})")
     a("curriculum-envs", type=int, default=32, help="envs of the curriculum probe")
+    a("by-outcome", action="store_true",
+      help="also report, per terrain and level, each reward term per control step for the episodes that "
+           "succeeded, fell and stalled (what each outcome pays)")
 
 
 def _settings(args, prefix: str = ""):
@@ -120,7 +123,7 @@ def _settings(args, prefix: str = ""):
                         command=command, seconds=g("seconds"), seed=0 if seed is None else seed,
                         noise=not g("no-noise"), plane_distance=g("plane-distance"),
                         curriculum_episodes=g("curriculum-episodes"), curriculum_envs=g("curriculum-envs"),
-                        num_threads=getattr(args, "threads", None))
+                        num_threads=getattr(args, "threads", None), by_outcome=bool(g("by-outcome")))
 
 
 def _overrides(args) -> dict:

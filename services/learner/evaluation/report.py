@@ -59,6 +59,19 @@ def paper_row(result: dict) -> list:
             result.get("curriculum_probe_level")]
 
 
+def outcome_table(by_outcome: dict, terms: int = 8) -> str:
+    """Outcomes as rows; the `terms` reward terms whose per-step values differ most between them as columns."""
+    names = sorted({t for o in by_outcome.values() for t in o["terms_per_step"]})
+    value = lambda o, t: by_outcome[o]["terms_per_step"].get(t, 0.0)  # noqa: E731
+    spread = {t: max(value(o, t) for o in by_outcome) - min(value(o, t) for o in by_outcome) for t in names}
+    if len(by_outcome) == 1:
+        spread = {t: abs(value(next(iter(by_outcome)), t)) for t in names}
+    shown = sorted(names, key=lambda t: -spread[t])[:terms]
+    rows = [[o, str(v["episodes"]), f"{v['reward_per_step']:+.4f}", *(f"{value(o, t):+.4f}" for t in shown)]
+            for o, v in by_outcome.items()]
+    return markdown_table(["Outcome", "Episodes", "Reward/step", *shown], rows)
+
+
 def format_report(result: dict) -> str:
     s = result.get("settings", {})
     lines = []
@@ -86,6 +99,13 @@ def format_report(result: dict) -> str:
                          e.get("curriculum_probe_level")])
     lines.append(markdown_table(header, rows))
     lines.append("")
+    for k in EVAL_TERRAINS:
+        e = result.get(k)
+        if not isinstance(e, dict):
+            continue
+        for lv, g in [(e["level"], e)] + ([(e["top_level"], e["top"])] if "top" in e else []):
+            if g.get("reward_by_outcome"):
+                lines += [f"{k}, level {lv}: reward per control step by outcome", outcome_table(g["reward_by_outcome"]), ""]
     tl = result.get("training_level")
     if tl:
         lines.append(f"Mean Level: {tl['mean_level']:.3f}, training logs of {tl['run']}, mean of iterations "

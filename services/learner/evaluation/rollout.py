@@ -25,6 +25,9 @@ distance of the success measure reached, m), and gait quality:
 - action_smoothness: mean Σ_j (a_t − a_{t−1})² per step (the action-rate term, first step excluded);
 - height_scan_rmse: RMS over points and steps of m̂ − m (m), the estimator's reconstruction of the height
   scan against the observed one (the critic's), where the policy learns one (`learns_height_scan`); null elsewhere.
+With by_outcome, `reward_by_outcome`: for the episodes that succeeded, fell and stalled, their count,
+reward per control step and each weighted reward term per control step (what the policy is paid for each
+outcome: a policy that earns more per step standing than crossing will learn to stand).
 Metrics other than success/fall/reward are taken over the steps where the env is alive after the step.
 """
 
@@ -85,13 +88,32 @@ class EpisodeRecords:
     robot_mass: float
     dt: float
     fall_reasons: dict = field(default_factory=dict)  # termination name -> (N,) bool, the reasons a fall met
+    reward_terms: dict = field(default_factory=dict)  # reward term -> (N,) Σ of the weighted term
     extra: dict = field(default_factory=dict)
 
     @property
     def success(self) -> np.ndarray:
         return self.reached & ~self.fell
 
-    def summary(self, mask: np.ndarray | None = None) -> dict[str, Any]:
+    @property
+    def stalled(self) -> np.ndarray:
+        return ~self.reached & ~self.fell
+
+    def reward_by_outcome(self, mask: np.ndarray) -> dict[str, Any]:
+        """Per outcome (succeeded, fell, stalled) of the masked episodes: their count, reward per control step
+        and each weighted reward term per control step; outcomes without an episode are left out."""
+        out = {}
+        for name, sel in (("succeeded", self.success), ("fell", self.fell), ("stalled", self.stalled)):
+            sel = sel & mask
+            steps = int(self.steps[sel].sum())
+            if steps == 0:
+                continue
+            terms = {k: float(v[sel].sum() / steps) for k, v in self.reward_terms.items()}
+            out[name] = {"episodes": int(sel.sum()), "reward_per_step": float(self.reward[sel].sum() / steps),
+                         "terms_per_step": dict(sorted(terms.items(), key=lambda kv: kv[1]))}
+        return out
+
+    def summary(self, mask: np.ndarray | None = None, by_outcome: bool = False) -> dict[str, Any]:
         m = np.ones(self.kinds.shape, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
         n = int(m.sum())
         if n == 0:
@@ -112,7 +134,7 @@ class EpisodeRecords:
             "success_rate": float(self.success[m].mean()),
             "fall_rate": float(self.fell[m].mean()),
             "fall_reasons": {k: float(v[m].mean()) for k, v in self.fall_reasons.items() if v[m].any()},
-            "stall_rate": float((~self.reached[m] & ~self.fell[m]).mean()),
+            "stall_rate": float(self.stalled[m].mean()),
             "mean_reward": ratio(self.reward, self.steps),
             "mean_return": float(self.reward[m].mean()),
             "mean_vel_error": ratio(self.vel_error, self.alive_steps),
@@ -127,7 +149,7 @@ class EpisodeRecords:
             "cost_of_transport": cot,
             "action_smoothness": ratio(self.action_rate, self.action_count),
             "height_scan_rmse": None if height is None else math.sqrt(height),
-        }
+        } | ({"reward_by_outcome": self.reward_by_outcome(m)} if by_outcome else {})
 
 
 
@@ -185,6 +207,8 @@ def evaluate(env, policy_fn: PolicyFn, steps: int | None = None, plane_distance:
         rec.fell[act & terminated] = True
         for name, met in info.get("terminations", {}).items():
             rec.fall_reasons.setdefault(name, np.zeros(n, dtype=bool))[act & terminated & met] = True
+        for name, value in info.get("reward_terms", {}).items():
+            rec.reward_terms.setdefault(name, np.zeros(n))[act] += value[act]
         if t > 0:
             rec.action_rate[act] += np.sum((a[act] - prev_action[act]) ** 2, axis=1)
             rec.action_count[act] += 1
