@@ -194,6 +194,7 @@ PARAM_CHECKS = {
     "joint_deviation": lambda p: C.leg_joint_indices(p.get("joints", ())),
     **{name: _positive_lambda for name in ("gait_pos", "gait_vel", "gait_delta", "gait_ankle", "gait_contact")},
     "swing_height": lambda p: _non_negative(p, "lookahead"),
+    "track_ang_vel_z": lambda p: _non_negative(p, "lin_gate_sigma"),
 }
 
 LANDING_TERMS = ("feet_air_time", "feet_slide", "double_air", "swing_height", "stumble", "foot_edge")

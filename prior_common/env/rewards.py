@@ -79,8 +79,16 @@ def track_lin_vel_xy(s, p):
 
 @reward
 def track_ang_vel_z(s, p):
+    """exp(−(ω_cmd − ω)²/σ). With `lin_gate_sigma` > 0 it is paid in proportion to how well the commanded
+    planar velocity is tracked, × exp(−|v_cmd − v|²/lin_gate_sigma): a robot standing still when asked to
+    walk earns neither term (ungated, it keeps the yaw term in full, and standing at the top of a flight
+    of stairs can pay more per step than descending it)."""
     err = (s.commands[:, 2] - s.base_ang_vel[:, 2]) ** 2
-    return np.exp(-err / p.get("sigma", 0.25))
+    r = np.exp(-err / p.get("sigma", 0.25))
+    gate = float(p.get("lin_gate_sigma", 0.0))
+    if gate > 0:
+        r = r * np.exp(-np.sum((s.commands[:, :2] - s.base_lin_vel[:, :2]) ** 2, axis=1) / gate)
+    return r
 
 
 # ---- stability ----------------------------------------------------------------------------

@@ -61,6 +61,24 @@ def test_track_ang_vel_z():
     assert r("track_ang_vel_z", s) == pytest.approx([math.exp(-0.25 / 0.25), 1.0])
 
 
+def test_gated_yaw_tracking_pays_nothing_for_standing_when_asked_to_walk():
+    """lin_gate_sigma: the yaw term scaled by the planar-velocity tracking; env 0 stands under a 0.5 m/s
+    command with its yaw rate exact, env 1 walks at the command, env 2 stands under a standing command."""
+    s = state(n=3, commands=np.array([[0.5, 0.0, 0.0], [0.5, 0.0, 0.0], [0.0, 0.0, 0.0]]),
+              base_lin_vel=np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0], [0.0, 0.0, 0.0]]))
+    assert r("track_ang_vel_z", s) == pytest.approx([1.0, 1.0, 1.0])
+    gated = r("track_ang_vel_z", s, lin_gate_sigma=0.1)
+    assert gated == pytest.approx([math.exp(-0.25 / 0.1), 1.0, 1.0])
+    assert r("track_ang_vel_z", s, lin_gate_sigma=0.0) == pytest.approx([1.0, 1.0, 1.0])  # 0: off
+
+
+def test_a_negative_yaw_gate_is_refused():
+    from prior_common.config import load_preset
+
+    with pytest.raises(ValueError, match="lin_gate_sigma must be >= 0"):
+        load_preset("flat-blind", {"rewards": {"terms": {"track_ang_vel_z": {"params": {"lin_gate_sigma": -1}}}}})
+
+
 # ---- stability ----------------------------------------------------------------------------
 
 @covers("lin_vel_z")
