@@ -34,7 +34,10 @@ rewards:
     # B8: 1.5, and the velocity 3.0 (flat-blind's 2.0): B7 stood 0.2-0.3 m short of the first drop of every
     # level-2 and level-4 pyramid for the whole 20 s (0 falls), earning the yaw term in full: standing paid ~2.7
     # of walking's ~4.5 per step. Within 2,200 iterations B8 descended: level-0 pyramid success 0.40 -> 0.95
-    track_ang_vel_z: {weight: 1.5}
+    # B10: paid in proportion to the velocity tracking (lin_gate_sigma). `prior eval --by-outcome` of B9 on
+    # level-5 pyramids: 18 of 20 stood at the top earning 0.035 per step (0.028 of it this term, in full), the one
+    # that descended 0.030. Within 900 iterations level-5 pyramid success went 0 -> 0.55, stalls 0.9 -> 0
+    track_ang_vel_z: {weight: 1.5, params: {lin_gate_sigma: 0.1}}
     track_lin_vel_xy: {weight: 3.0}
     # B9: 0 (from -1), as Isaac Lab's H1 and G1 rough-terrain configs: a stair moves the base up or down, and on
     # level-3/4 pyramids B8's descents earned 0.033 per step against 0.039 for standing at the top, lin_vel_z
