@@ -23,7 +23,7 @@ from prior_common.protocol import keys
 
 class LiveServers:
     """The ids of the live sim servers, kept from liveliness samples; thread safe. `on_change(id, alive)`
-    runs in the Zenoh callback after each change (outside this object's lock)."""
+    runs in the Zenoh callback after each change (outside this object's lock), once per change."""
 
     def __init__(self, session: zenoh.Session, on_change: Callable[[str, bool], None] | None = None):
         self.session = session
@@ -42,6 +42,9 @@ class LiveServers:
             return
         alive = sample.kind == zenoh.SampleKind.PUT
         with self._lock:
+            # a token declared while the subscriber starts can arrive twice (its history reply and its
+            # declaration): a sample that changes nothing is not reported
+            changed = alive != (server_id in self._live)
             if alive:
                 self._live.add(server_id)
                 self._gone.pop(server_id, None)
@@ -51,7 +54,7 @@ class LiveServers:
                 self._gone[server_id] = time.monotonic()
                 self._left.add(server_id)
                 self._departures[server_id] = self._departures.get(server_id, 0) + 1
-        if self._on_change is not None:
+        if self._on_change is not None and changed:
             self._on_change(server_id, alive)
 
     def ids(self) -> set[str]:
