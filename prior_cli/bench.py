@@ -34,7 +34,7 @@ def register(sub) -> None:
     q.add_argument("--seconds", type=float, default=5.0)
     q.add_argument("--robots", type=int, default=1, help="robots per call")
     src = q.add_mutually_exclusive_group()
-    src.add_argument("--checkpoint", default=None, help="policy to serve with torch (default: the shipped flat-blind)")
+    src.add_argument("--checkpoint", default=None, help="policy to serve with torch (default: the shipped flat-blind, whose figures the README gives)")
     src.add_argument("--onnx", default=None, metavar="FILE", help="an exported graph, served with onnxruntime")
     q.add_argument("--window-ms", type=float, default=1.0, help="the server's batching window")
     q.add_argument("--processes", type=int, default=None, help="client processes (default min(clients, 4, CPUs))")
@@ -67,7 +67,8 @@ def cmd_sim(args) -> int:
 def cmd_policy(args) -> int:
     from services.learner.serving.policy_bench import run_policy_bench
 
-    result = run_policy_bench(clients=args.clients, seconds=args.seconds, checkpoint=args.checkpoint, onnx=args.onnx,
+    checkpoint = args.checkpoint or (None if args.onnx else "flat-blind")
+    result = run_policy_bench(clients=args.clients, seconds=args.seconds, checkpoint=checkpoint, onnx=args.onnx,
                               robots=args.robots, window_ms=args.window_ms, processes=args.processes,
                               threads=args.threads)
     print(json.dumps(result) if args.json else json.dumps(result, indent=2))

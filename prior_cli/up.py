@@ -16,7 +16,8 @@ import subprocess
 import sys
 import time
 
-from prior_cli.common import add_preset_args
+from prior_cli.common import DEFAULT_PRESET, add_preset_args
+from prior_common.policies import DEFAULT_POLICY
 
 
 def register(sub) -> None:
@@ -46,7 +47,10 @@ def register(sub) -> None:
                         "one) so the viewer shows it walking")
     p.add_argument("--play-seconds", type=float, default=None, help=argparse.SUPPRESS)
     p.add_argument("--zenoh-config", default=None, help="a Zenoh json5 file (auth, TLS) passed to every process")
-    add_preset_args(p)  # the default preset's shipped policy: training starts from a walking Z1
+    # training: the preset's shipped policy is where it starts (a walking Z1); --play without --checkpoint or
+    # --preset: the shipped default policy
+    add_preset_args(p, default=None, help=f"preset name or a YAML/JSON path (default: {DEFAULT_PRESET}; with --play, "
+                                          f"the shipped default policy {DEFAULT_POLICY} and its own config)")
     p.set_defaults(func=cmd_up)
 
 
@@ -60,7 +64,7 @@ def play_config(args) -> tuple[str, str]:
     import json
     from pathlib import Path
 
-    from prior_common.policies import DEFAULT_POLICY, shipped_policies
+    from prior_common.policies import shipped_policies
     from services.learner.serving.shipped import load_policy
 
     name = args.checkpoint or (args.preset if args.preset in shipped_policies() else DEFAULT_POLICY)
@@ -79,6 +83,8 @@ def plan(args) -> list[tuple[str, list[str]]]:
 
     if args.play and args.iterations is not None:
         raise SystemExit("prior up: --iterations means PPO iterations; --play does not train (use --play-seconds)")
+    if args.preset is None and not args.play:
+        args.preset = DEFAULT_PRESET
     checkpoint, preset = play_config(args) if args.play else (args.checkpoint, args.preset)
     cfg = load_config(argparse.Namespace(preset=preset, overrides=args.overrides))
     envs = args.envs or max(1, cfg.env.num_envs // max(args.workers, 1))

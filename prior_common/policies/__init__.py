@@ -7,7 +7,10 @@ from __future__ import annotations
 from pathlib import Path
 
 POLICY_DIR = Path(__file__).parent
-DEFAULT_POLICY = "flat-blind"  # = prior_common.config.cli_args.DEFAULT_PRESET; what `prior up`, `prior viewer` and `prior eval` use when none is named
+# What `prior eval`, `prior policy-server`, `prior up --play` and `prior viewer` use when none is named: the depth
+# student, since it meets flat-blind's walking bar on the plane too (0 falls, 0.06-0.07 m/s at 0.5 m/s). Training
+# defaults to the `flat-blind` preset (prior_common.config.cli_args.DEFAULT_PRESET): no camera, no teacher needed.
+DEFAULT_POLICY = "perceptive"
 
 
 def shipped_policies() -> list[str]:

@@ -1,7 +1,7 @@
 """`prior viewer`: the live browser viewer, and the hooks `prior up` uses to run it.
 
     prior viewer --connect tcp/127.0.0.1:7447 --port 8080 [--zenoh-config FILE]
-    prior viewer [--play [NAME]]     # nothing running: plays a shipped policy (default flat-blind) locally
+    prior viewer [--play [NAME]]     # nothing running: plays a shipped policy (default perceptive) locally
 
 In-process:   app = start_viewer(connect="tcp/...", options=ViewerOptions(port=8080))   ...   app.stop()
 Subprocess:   proc = spawn_viewer("tcp/...", port=8080)          ...   proc.terminate()

@@ -198,3 +198,28 @@ def test_sigterm_stops_every_child_within_the_bound_and_a_second_up_survives_not
                 os.killpg(p.pid, signal.SIGKILL)
             except ProcessLookupError:
                 pass
+
+
+def test_up_trains_flat_blind_and_plays_the_default_policy_when_nothing_is_named(tmp_path):
+    """Without --preset, training runs the default preset (flat-blind, from its shipped policy) and --play the
+    shipped default policy (perceptive) on its own config; a named --checkpoint is played as it is."""
+    import json
+
+    from prior_cli.main import build_parser
+    from prior_cli.up import plan
+    from prior_common.config.cli_args import DEFAULT_PRESET
+    from prior_common.policies import DEFAULT_POLICY
+
+    def learner_argv(*argv):
+        args = build_parser().parse_args(["up", "--no-viewer", "--out", str(tmp_path), *argv])
+        return dict(plan(args))["learner"]
+
+    train = learner_argv()
+    assert train[train.index("--preset") + 1] == DEFAULT_PRESET == "flat-blind"
+    assert train[train.index("--checkpoint") + 1] == "flat-blind"
+    play = learner_argv("--play")
+    assert DEFAULT_POLICY == "perceptive" and play[play.index("--checkpoint") + 1] == DEFAULT_POLICY
+    config = json.loads((tmp_path / "play-config.json").read_text())
+    assert play[play.index("--preset") + 1] == str(tmp_path / "play-config.json") and config["name"] == "perceptive"
+    named = learner_argv("--play", "--checkpoint", "flat-blind")
+    assert named[named.index("--checkpoint") + 1] == "flat-blind"
