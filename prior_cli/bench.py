@@ -34,7 +34,8 @@ def register(sub) -> None:
     q.add_argument("--seconds", type=float, default=5.0)
     q.add_argument("--robots", type=int, default=1, help="robots per call")
     src = q.add_mutually_exclusive_group()
-    src.add_argument("--checkpoint", default=None, help="policy to serve with torch (default: the shipped flat-blind, whose figures the README gives)")
+    src.add_argument("--checkpoint", default=None,
+                     help="policy to serve with torch (default: the shipped flat-blind, whose figures the README gives)")
     src.add_argument("--onnx", default=None, metavar="FILE", help="an exported graph, served with onnxruntime")
     q.add_argument("--window-ms", type=float, default=1.0, help="the server's batching window")
     q.add_argument("--processes", type=int, default=None, help="client processes (default min(clients, 4, CPUs))")

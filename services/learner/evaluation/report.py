@@ -59,6 +59,11 @@ def paper_row(result: dict) -> list:
             result.get("curriculum_probe_level")]
 
 
+def _levels(entry: dict) -> list[tuple[int, dict]]:
+    """(level, summary) of one terrain type's entry: the fixed level, and the top level when evaluated."""
+    return [(entry["level"], entry)] + ([(entry["top_level"], entry["top"])] if "top" in entry else [])
+
+
 def outcome_table(by_outcome: dict, terms: int = 8) -> str:
     """Outcomes as rows; the `terms` reward terms whose per-step values differ most between them as columns."""
     names = sorted({t for o in by_outcome.values() for t in o["terms_per_step"]})
@@ -90,8 +95,7 @@ def format_report(result: dict) -> str:
         if k not in result:
             continue
         e = result[k]
-        groups = [(e["level"], e)] + ([(e["top_level"], e["top"])] if "top" in e else [])
-        for lv, g in groups:
+        for lv, g in _levels(e):
             reasons = ", ".join(f"{name} {share:.2f}" for name, share in g.get("fall_reasons", {}).items()) or "–"
             rows.append([k, str(lv), g["success_rate"], g["fall_rate"], reasons, g.get("stall_rate"), g["mean_reward"],
                          g["mean_vel_error"], g.get("mean_vel_error_1s"), g["mean_progress"], g["joint_rmse"], g["foot_slip"], g["foot_clearance"],
@@ -103,7 +107,7 @@ def format_report(result: dict) -> str:
         e = result.get(k)
         if not isinstance(e, dict):
             continue
-        for lv, g in [(e["level"], e)] + ([(e["top_level"], e["top"])] if "top" in e else []):
+        for lv, g in _levels(e):
             if g.get("reward_by_outcome"):
                 lines += [f"{k}, level {lv}: reward per control step by outcome", outcome_table(g["reward_by_outcome"]), ""]
     tl = result.get("training_level")
