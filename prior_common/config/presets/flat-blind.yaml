@@ -23,6 +23,10 @@ learner:
   # No depth, so the env's pool idles during the update: two torch threads made it 1.3× faster here
   # (cpu-small keeps one, its depth-heavy collection needs the second core).
   num_threads: 2
+  # Issue 18: 3 epochs x 2 mini-batches instead of 5 x 4, 2.1x the fp32 update (3.2x with bf16) per
+  # iteration; with the gated yaw term below it walked from scratch at iteration 1,350 (34.5 min here)
+  num_learning_epochs: 3
+  num_mini_batches: 2
 # Fine-tuning stage (from iteration 1525 of the first 119-minute run): a plateau at 0.22 m/s
 # tracking error, where exp(-e²/0.25) is already 0.85 of its maximum and barely pulls; a narrower
 # kernel makes the last 0.1 m/s worth as much as the first. (Narrower still, σ 0.05 from iteration
@@ -30,7 +34,9 @@ learner:
 rewards:
   terms:
     track_lin_vel_xy: {weight: 2.0, params: {sigma: 0.1}}
-    track_ang_vel_z: {weight: 1.0, params: {sigma: 0.15}}
+    # the yaw term paid in proportion to the velocity tracking (what ended the terrain teacher's stall at
+    # the top of the pyramids): ungated, from-scratch runs stood at 0.4-0.5 m/s error for 600+ iterations
+    track_ang_vel_z: {weight: 1.0, params: {sigma: 0.15, lin_gate_sigma: 0.1}}
 # Third stage (from iteration 2000): the reference gait at 0.5 m/s strode at 0.46 m/s on the Z1 and
 # the policy walked at 0.44; the calibrated reference strides at the commanded speed.
 gait:
