@@ -92,3 +92,29 @@ def test_curves_against_training_time_with_the_level_per_type(tmp_path):
     w.close()
     with pytest.raises(ValueError, match="perf/iteration_s"):
         plot_curves([untimed], tmp_path / "u.png", x="hours")
+
+
+def test_curves_with_more_tags_and_a_clear_error_for_an_unlogged_one(tmp_path):
+    """--tag policy/kl: a panel of a logged scalar (here only one run logged it, the other has none there);
+    a tag that no run logged names itself and what was logged."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    runs = []
+    for name, with_kl in (("a", True), ("b", False)):
+        run = tmp_path / name
+        w = SummaryWriter(log_dir=str(run / "tensorboard"))
+        for it in range(1, 6):
+            w.add_scalar("train/mean_reward", float(it), it)
+            w.add_scalar("terrain/level", 0.0, it)
+            if with_kl:
+                w.add_scalar("policy/kl", 0.01 * it, it)
+        w.close()
+        runs.append(run)
+    plain = plot_curves(runs, tmp_path / "plain.png")
+    with_kl = plot_curves(runs, tmp_path / "kl.png", tags=["policy/kl"])
+    from PIL import Image
+
+    assert Image.open(with_kl).size[1] > Image.open(plain).size[1]  # one more panel
+    with pytest.raises(ValueError, match=r"no run logged the tag\(s\) \['policy/entropy'\].*policy/kl"):
+        plot_curves(runs, tmp_path / "x.png", tags=["policy/entropy"])
+    assert main(["curves", "--run", str(runs[0]), "--tag", "policy/kl", "--out", str(tmp_path / "cli.png")]) == 0

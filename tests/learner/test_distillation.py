@@ -172,10 +172,8 @@ def test_the_presets_differ_from_their_base_in_what_their_names_say():
         "name", "terrain.cols", "terrain.max_boxes", "env.curriculum", "learner.actor",
         "learner.proprio_history_length", "learner.height_scan_scale", "rewards.terms.swing_height.params.lookahead",
         "commands.lin_vel_x", "commands.lin_vel_y", "commands.heading_fraction", "rewards.terms.track_ang_vel_z.weight",
-        "rewards.terms.track_ang_vel_z.params.lin_gate_sigma",
         "rewards.terms.track_lin_vel_xy.weight", "rewards.terms.lin_vel_z.weight",
-        "rewards.terms.foot_edge.weight", "learner.learning_rate", "learner.entropy_coef", "learner.num_learning_epochs",
-        "learner.num_mini_batches", "terrain.stairs_platform",
+        "rewards.terms.foot_edge.weight", "learner.learning_rate", "learner.entropy_coef", "terrain.stairs_platform",
         "rewards.terms.gait_pos.weight", "rewards.terms.gait_pos.params.lambda", *(f"rewards.terms.gait_{k}.weight" for k in
                                                                                    ("vel", "delta", "ankle", "contact")),
         *(f"terrain.proportions.{k}" for k in

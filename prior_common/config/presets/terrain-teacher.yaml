@@ -36,8 +36,9 @@ rewards:
     # of walking's ~4.5 per step. Within 2,200 iterations B8 descended: level-0 pyramid success 0.40 -> 0.95
     # B10: paid in proportion to the velocity tracking (lin_gate_sigma). `prior eval --by-outcome` of B9 on
     # level-5 pyramids: 18 of 20 stood at the top earning 0.035 per step (0.028 of it this term, in full), the one
-    # that descended 0.030. Within 900 iterations level-5 pyramid success went 0 -> 0.55, stalls 0.9 -> 0
-    track_ang_vel_z: {weight: 1.5, params: {lin_gate_sigma: 0.1}}
+    # that descended 0.030. Within 900 iterations level-5 pyramid success went 0 -> 0.55, stalls 0.9 -> 0 (the gate,
+    # lin_gate_sigma 0.1, is flat-blind's since)
+    track_ang_vel_z: {weight: 1.5}
     track_lin_vel_xy: {weight: 3.0}
     # B9: 0 (from -1), as Isaac Lab's H1 and G1 rough-terrain configs: a stair moves the base up or down, and on
     # level-3/4 pyramids B8's descents earned 0.033 per step against 0.039 for standing at the top, lin_vel_z
@@ -61,12 +62,10 @@ learner:
   actor: privileged
   # The stages' PPO settings (training/terrain-teacher/README.md): it is trained from stage A's DAgger
   # weights, not from scratch (from scratch it learned to stand), so a small first step (1e-4: at the
-  # default 1e-3 the first update's KL was 0.77); issue 18's cheaper 3 x 2 update; entropy 0.005 with the
-  # noise restarted at 0.25 (stage B6)
+  # default 1e-3 the first update's KL was 0.77); entropy 0.005 with the noise restarted at 0.25 (stage B6);
+  # issue 18's cheaper 3 x 2 update is flat-blind's
   learning_rate: 0.0001
   entropy_coef: 0.005
-  num_learning_epochs: 3
-  num_mini_batches: 2
   proprio_history_length: 1
   # The scan in metres is ~0.1 on flat ground and a stair changes it by the riser height: at scale 1
   # stage B3's 880 iterations left the actor's scan weights at their initial norms (0.602 -> 0.607,

@@ -33,6 +33,8 @@ def register(sub) -> None:
     p.add_argument("--title", default=None)
     p.add_argument("--x", choices=("iteration", "hours"), default="iteration",
                    help="x axis: the iteration, or each run's training time (the sum of its iteration times)")
+    p.add_argument("--tag", action="append", default=[], metavar="TAG",
+                   help="another logged scalar, a panel of its own (repeatable), e.g. policy/kl, episode/return")
     p.add_argument("--out", required=True, help="PNG file")
     p.set_defaults(func=cmd_curves)
 
@@ -169,7 +171,7 @@ def cmd_curves(args) -> int:
 
     if args.label and len(args.label) != len(args.run):
         raise ValueError(f"{len(args.label)} --label for {len(args.run)} --run")
-    out = plot_curves(args.run, args.out, labels=args.label, title=args.title, x=args.x)
+    out = plot_curves(args.run, args.out, labels=args.label, title=args.title, x=args.x, tags=args.tag)
     print(out)
     return 0
 

@@ -120,10 +120,12 @@ def training_mean_level(run: str | Path, last: int = LEVEL_WINDOW, until: int | 
 
 
 def plot_curves(runs: Sequence[str | Path], out: str | Path, labels: Sequence[str] | None = None,
-                title: str | None = None, marks: dict[int, str] | None = None, x: str = "iteration") -> Path:
+                title: str | None = None, marks: dict[int, str] | None = None, x: str = "iteration",
+                tags: Sequence[str] = ()) -> Path:
     """Mean reward, mean terrain level, the level per terrain type (when runs logged more than one type) and
     (when logged) the velocity-tracking error for each run, one figure (PNG), against the iteration or
-    (x="hours") each run's training time; marks: {iteration: label} lines (a shipped checkpoint, a resume)."""
+    (x="hours") each run's training time; marks: {iteration: label} lines (a shipped checkpoint, a resume);
+    tags: more scalar tags (e.g. policy/kl, episode/return), a panel each, below the others."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -134,18 +136,26 @@ def plot_curves(runs: Sequence[str | Path], out: str | Path, labels: Sequence[st
         raise ValueError(f"x must be 'iteration' or 'hours', got {x!r}")
     labels = list(labels) if labels else [Path(r).name or str(r) for r in runs]
     curves = [run_curves(run) for run in runs]
+    tags = [t.lstrip("/") for t in tags]
+    if tags:
+        logged = [{tag.lstrip("/"): series for tag, series in read_scalars(run).items()} for run in runs]
+        missing = [t for t in tags if not any(t in scalars for scalars in logged)]
+        if missing:
+            raise ValueError(f"no run logged the tag(s) {missing}; logged: {sorted(set().union(*logged))}")
     with_tracking = any(c["tracking"] is not None for c in curves)
     types = sorted({k for c in curves for k in c["levels_per_type"]})
     with_types = len(types) > 1
-    rows = 2 + with_types + with_tracking
+    rows = 2 + with_types + with_tracking + len(tags)
     fig, axes = plt.subplots(rows, 1, figsize=(8, 2.25 + 2.25 * rows), sharex=True)
     ax_r, ax_l = axes[0], axes[1]
     ax_t = axes[2] if with_types else None
-    ax_v = axes[-1] if with_tracking else None
+    ax_v = axes[2 + with_types] if with_tracking else None
+    ax_tags = list(axes[rows - len(tags):]) if tags else []
     reward_tags = set()
     styles = ["-", "--", ":", "-."]
     for i, (c, label) in enumerate(zip(curves, labels)):
         panels = [(ax_r, c["reward"]), (ax_l, c["level"])] + ([(ax_v, c["tracking"])] if with_tracking else [])
+        panels += [(ax, logged[i].get(tag)) for ax, tag in zip(ax_tags, tags)]
         if c["reward"] is not None:
             reward_tags.add(c["reward_tag"].lstrip("/"))
         for ax, series in panels:
@@ -171,6 +181,8 @@ def plot_curves(runs: Sequence[str | Path], out: str | Path, labels: Sequence[st
                       transform=ax_t.transAxes, ha="right", va="bottom", fontsize=7, color="0.3")
     if with_tracking:
         ax_v.set_ylabel("mean |v − v_cmd| (m/s)")
+    for ax, tag in zip(ax_tags, tags):
+        ax.set_ylabel(tag)
     if x == "iteration":
         axes[-1].set_xlabel("iteration")
         axes[-1].xaxis.set_major_locator(MaxNLocator(integer=True))
