@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from services.learner.serving.policy_server import PolicyService
+from services.learner.serving.shipped import POLICY_DIR
 from tests.serving.helpers import serving
 from tests.sim_server.processes import REPO
 
@@ -27,6 +28,8 @@ RUN = textwrap.dedent("""
     training_env = sorted(m for m in sys.modules if m.startswith("prior_common.env"))
     print("RESULT " + json.dumps({"report": json.loads(out.getvalue()), "modules": training_env}))
 """)
+
+SHIPPED_ITERATION = json.loads((POLICY_DIR / "flat-blind.json").read_text())["iteration"]  # the one served
 
 
 def sim2sim(endpoint: str, *args: str) -> dict:
@@ -42,7 +45,8 @@ def test_shipped_flat_blind_walks_in_the_plain_mujoco_loop():
         out = sim2sim(endpoint, "--seconds", "3", "--command", "0.5,0,0", "--no-realtime")
     report = out["report"]
     assert out["modules"] == []  # nothing of prior_common.env (the training env's observations, scene, sensors)
-    assert report["steps"] == 150 and report["physics_substeps"] == 4 and report["policy"]["iteration"] == [1425]
+    assert report["steps"] == 150 and report["physics_substeps"] == 4
+    assert report["policy"]["iteration"] == [SHIPPED_ITERATION]
     assert report["falls"] == 0 and report["episodes"] == 1
     assert report["distance_m"] > 0.8  # 0.5 m/s for 3 s, with the start-up
     assert report["mean_vel_error"] < 0.2 and abs(report["mean_yaw_rate"]) < 0.2
