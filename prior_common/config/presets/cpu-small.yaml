@@ -36,7 +36,13 @@ rewards:
 learner:
   actor_hidden_dims: [256, 128, 128]
   critic_hidden_dims: [256, 128, 128]
-  num_mini_batches: 4
+  # Issue 18: 3 epochs x 2 mini-batches, not the paper preset's (Isaac Lab's) 5 x 4: on a CPU the update is
+  # the bottleneck and this is 2.4x its samples/s. Side by side from scratch, same seed, 150 iterations
+  # (training/cpu-small-update/): reward per step -0.041 against 5 x 4's -0.039 over iterations 101-150, KL
+  # 0.011 against 0.013; the adaptive step kept 3 x 2's learning rate at 2e-4-5e-4 where 5 x 4's sat at
+  # 1e-5-5e-5 (its twenty steps per rollout overshoot the KL target at almost any rate)
+  num_learning_epochs: 3
+  num_mini_batches: 2
   max_iterations: 3000
   save_interval: 25
   num_threads: 1  # torch: on 2 shared cores one thread updates faster than two (the env has its own pool)

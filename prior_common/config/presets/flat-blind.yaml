@@ -23,10 +23,8 @@ learner:
   # No depth, so the env's pool idles during the update: two torch threads made it 1.3× faster here
   # (cpu-small keeps one, its depth-heavy collection needs the second core).
   num_threads: 2
-  # Issue 18: 3 epochs x 2 mini-batches instead of 5 x 4, 2.1x the fp32 update (3.2x with bf16) per
-  # iteration; with the gated yaw term below it walked from scratch at iteration 1,350 (34.5 min here)
-  num_learning_epochs: 3
-  num_mini_batches: 2
+  # (cpu-small's 3 x 2 update: 2.1x the fp32 update of 5 x 4, 3.2x with bf16; with the gated yaw term
+  # below it walked from scratch by iteration 1,025, 24.9 training minutes: training/time-to-walk/)
 # Fine-tuning stage (from iteration 1525 of the first 119-minute run): a plateau at 0.22 m/s
 # tracking error, where exp(-e²/0.25) is already 0.85 of its maximum and barely pulls; a narrower
 # kernel makes the last 0.1 m/s worth as much as the first. (Narrower still, σ 0.05 from iteration
