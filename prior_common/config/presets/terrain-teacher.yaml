@@ -63,7 +63,7 @@ learner:
   # The stages' PPO settings (training/terrain-teacher/README.md): it is trained from stage A's DAgger
   # weights, not from scratch (from scratch it learned to stand), so a small first step (1e-4: at the
   # default 1e-3 the first update's KL was 0.77); entropy 0.005 with the noise restarted at 0.25 (stage B6);
-  # issue 18's cheaper 3 x 2 update is flat-blind's
+  # issue 18's cheaper 3 x 2 update comes from cpu-small, through flat-blind
   learning_rate: 0.0001
   entropy_coef: 0.005
   proprio_history_length: 1

@@ -63,13 +63,13 @@ def levels_per_type(scalars: dict) -> dict[str, tuple[list[int], list[float]]]:
             if tag.lstrip("/").startswith("terrain/level/")}
 
 
-def run_curves(run: str | Path) -> dict:
+def run_curves(run: str | Path, scalars: dict | None = None) -> dict:
     """{"reward": (steps, values), "reward_tag": tag, "level": (steps, values), "level_tag": tag,
     "tracking": (steps, values) or None, "levels_per_type": {type: (steps, values)},
     "training_hours": {step: hours} or None} of a run. training_hours is the run's own training time at the
     end of each iteration, the running sum of its logged `perf/iteration_s` (stops between resumptions do
-    not count; an iteration that spans a SIGSTOP pause does)."""
-    scalars = read_scalars(run)
+    not count; an iteration that spans a SIGSTOP pause does). `scalars`: read_scalars(run), when already read."""
+    scalars = read_scalars(run) if scalars is None else scalars
     reward_tag, reward = _first(scalars, REWARD_TAGS)
     if reward is None:
         reward_tag, reward = _first(scalars, STEP_REWARD_TAGS)
@@ -135,10 +135,11 @@ def plot_curves(runs: Sequence[str | Path], out: str | Path, labels: Sequence[st
     if x not in ("iteration", "hours"):
         raise ValueError(f"x must be 'iteration' or 'hours', got {x!r}")
     labels = list(labels) if labels else [Path(r).name or str(r) for r in runs]
-    curves = [run_curves(run) for run in runs]
+    scalars = [read_scalars(run) for run in runs]
+    curves = [run_curves(run, s) for run, s in zip(runs, scalars)]
     tags = [t.lstrip("/") for t in tags]
     if tags:
-        logged = [{tag.lstrip("/"): series for tag, series in read_scalars(run).items()} for run in runs]
+        logged = [{tag.lstrip("/"): series for tag, series in s.items()} for s in scalars]
         missing = [t for t in tags if not any(t in scalars for scalars in logged)]
         if missing:
             raise ValueError(f"no run logged the tag(s) {missing}; logged: {sorted(set().union(*logged))}")
