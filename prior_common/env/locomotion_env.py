@@ -429,7 +429,7 @@ class LocomotionEnv:
         self._step_kinematics = quat, lin, ang, gravity, q, qd = self._kinematics()
         feet = self._foot_positions()
         self._step_heights = self._terrain_heights(feet=feet)
-        base_h, feet_h, _ = self._step_heights
+        base_h, feet_h, scan_h = self._step_heights
         contact, force = self._foot_contact()
         self.air_time += self.dt
         first = contact & ~self.was_contact
@@ -456,6 +456,7 @@ class LocomotionEnv:
             foot_edge_distance=edge, failed=failed, theta_d=self.gait.theta_d, dtheta_d=self.gait.dtheta_d,
             contact_ref=self.gait.contact_ref, standing=self.gait.standing, ankle_idx=self.gait.ankle_indices,
             foot_height_ahead=self._foot_height_ahead(feet, feet_vel, feet_h),
+            base_height_scan=np.nan_to_num(self.qpos[:, 2] - scan_h.mean(axis=1)) if scan_h.shape[1] else None,
         )
         if np.any(diverged):  # keep NaNs out of rewards; those envs are reset right after
             for name in ("base_lin_vel", "base_ang_vel", "projected_gravity", "foot_vel", "foot_height", "torques",

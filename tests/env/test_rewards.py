@@ -104,6 +104,11 @@ def test_base_height():
     s = state(base_height=np.array([0.64, 0.54]))
     assert r("base_height", s) == pytest.approx([0.0, 0.01])
     assert r("base_height", s, target=0.54) == pytest.approx([0.01, 0.0])
+    # passing a stair's nosing the point under the base drops by the riser (0.15 here): the scan's mean barely moves
+    s = state(base_height=np.array([0.79, 0.79]), base_height_scan=np.array([0.66, 0.64]))
+    assert r("base_height", s) == pytest.approx([0.0225, 0.0225])
+    assert r("base_height", s, scan_weight=1.0) == pytest.approx([0.0004, 0.0])
+    assert r("base_height", s, scan_weight=0.5) == pytest.approx([(0.725 - 0.64) ** 2, (0.715 - 0.64) ** 2])
 
 
 @covers("termination")

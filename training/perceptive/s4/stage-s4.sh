@@ -1,0 +1,16 @@
+#!/usr/bin/env bash
+# Stage S4 of the perceptive student (session 2026-12-24, the third): S3 continued (training/perceptive/s3/latest.pt:
+# its weights, iteration 825 and curriculum levels; no optimiser state was kept, so Adam restarts) under the
+# `perceptive` preset as it is now, DAgger from the shipped `terrain-teacher` (B12: pyramid stairs at 0.4 of the
+# envs, its action noise cut). Resumable: a run folder with a checkpoint, or the committed
+# training/perceptive/s4/latest.pt on a fresh machine, is continued with --resume.
+set -euo pipefail
+cd "$(dirname "$0")/../../.."
+export PYTHONPATH="$PWD"
+run=runs/perceptive-s4
+mkdir -p $run/checkpoints
+if [ ! -f $run/checkpoints/latest.pt ]; then
+  if [ -f training/perceptive/s4/latest.pt ]; then cp training/perceptive/s4/latest.pt $run/checkpoints/latest.pt
+  else cp training/perceptive/s3/latest.pt $run/checkpoints/latest.pt; fi
+fi
+.venv/bin/python -m prior_cli train --preset perceptive --out $run --iterations 3000 --resume >> $run.log 2>&1
