@@ -409,3 +409,24 @@ def test_swing_clearance_ahead_is_over_the_step_the_foot_moves_towards():
     assert still == pytest.approx(np.full((2, 2), 0.05), abs=1e-9)
     env.terms["swing_height"].params["lookahead"] = 0.0
     assert env._foot_height_ahead(feet, vel, np.zeros((2, 2))) is None
+
+
+def test_base_height_over_the_scan_mean_moves_smoothly_past_a_nosing():
+    """base_height's scan_weight reference: 5 cm either side of a pyramid's first nosing, the terrain under the
+    base drops by the riser while the mean of the height scan moves by a fraction of it; the step state carries
+    the base's height above that mean."""
+    pyramid = {"terrain": {"proportions": {"pyramid_stairs": 1.0}, "rows": 2, "cols": 1}}
+    env = _env(CLEAN, pyramid, n=2)
+    env.curriculum.levels[:] = 1
+    env.reset()
+    nosing = env.cfg.terrain.stairs_platform / 2  # the top platform's edge, tile frame
+    z = env.qpos[:, 2].copy()
+    env.qpos[:, 0] = [nosing - 0.05, nosing + 0.05]
+    env.qpos[:, 1] = 0.0
+    base_h, _, scan_h = env._terrain_heights()
+    riser = base_h[0] - base_h[1]
+    assert riser > 0.04
+    assert abs(scan_h[0].mean() - scan_h[1].mean()) < 0.3 * riser
+    state, *_ = env._evaluate()
+    assert state.base_height_scan == pytest.approx(z - scan_h.mean(axis=1))
+    assert state.base_height == pytest.approx(z - base_h)
