@@ -290,6 +290,13 @@ class LocomotionEnv:
         h = self.heights(self.tile[ids, 0] * self.grid.cols + self.tile[ids, 1], xy)
         return h[:, 0], h[:, 1:3], h[:, 3:]
 
+    def _base_height_scan(self, scan_h: np.ndarray) -> np.ndarray | None:
+        """The base (n,) above the mean of its height-scan points, where base_height's `scan_weight` uses it; else None."""
+        term = self.terms.get("base_height")
+        if term is None or float(term.params.get("scan_weight", 0.0)) == 0 or scan_h.shape[1] == 0:
+            return None
+        return np.nan_to_num(self.qpos[:, 2] - scan_h.mean(axis=1))
+
     def _foot_height_ahead(self, feet: np.ndarray, feet_vel: np.ndarray, feet_h: np.ndarray) -> np.ndarray | None:
         """Soles (n, 2) above the highest terrain from under them to swing_height's `lookahead` ahead along
         their horizontal travel (the base's heading for a foot moving slower than 0.1 m/s); None at lookahead 0."""
@@ -456,7 +463,7 @@ class LocomotionEnv:
             foot_edge_distance=edge, failed=failed, theta_d=self.gait.theta_d, dtheta_d=self.gait.dtheta_d,
             contact_ref=self.gait.contact_ref, standing=self.gait.standing, ankle_idx=self.gait.ankle_indices,
             foot_height_ahead=self._foot_height_ahead(feet, feet_vel, feet_h),
-            base_height_scan=np.nan_to_num(self.qpos[:, 2] - scan_h.mean(axis=1)) if scan_h.shape[1] else None,
+            base_height_scan=self._base_height_scan(scan_h),
         )
         if np.any(diverged):  # keep NaNs out of rewards; those envs are reset right after
             for name in ("base_lin_vel", "base_ang_vel", "projected_gravity", "foot_vel", "foot_height", "torques",

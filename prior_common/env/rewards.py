@@ -54,7 +54,7 @@ class StepState:
     # (N, 2) sole above the highest terrain from under it to swing_height's `lookahead` ahead along its
     # horizontal travel (the env computes it where lookahead > 0; None: foot_height)
     foot_height_ahead: np.ndarray | None = None
-    # (N,) base above the mean of the height-scan points (None: base_height)
+    # (N,) base above the mean of the height-scan points (the env computes it where base_height's scan_weight > 0)
     base_height_scan: np.ndarray | None = None
 
 
@@ -114,8 +114,8 @@ def orientation(s, p):
 def base_height(s, p):
     """(base height − target)², the height above the point under the base blended with the height above the mean of
     the height scan (legged_gym's measured heights) by `scan_weight` (0: the point). On a stair the point drops by a
-    riser as the base passes the nosing, and the squared error then asks for a crouch with the feet still on the step
-    above; the scan's mean moves smoothly."""
+    riser as the base passes the nosing; the scan's mean moves smoothly but drops on the approach to a descent (its
+    window sees the steps below first), so neither is neutral there (training/terrain-teacher/README.md, B13)."""
     w = float(p.get("scan_weight", 0.0))
     h = s.base_height if w == 0 or s.base_height_scan is None else (1 - w) * s.base_height + w * s.base_height_scan
     return (h - p.get("target", 0.64)) ** 2

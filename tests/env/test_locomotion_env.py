@@ -414,8 +414,9 @@ def test_swing_clearance_ahead_is_over_the_step_the_foot_moves_towards():
 def test_base_height_over_the_scan_mean_moves_smoothly_past_a_nosing():
     """base_height's scan_weight reference: 5 cm either side of a pyramid's first nosing, the terrain under the
     base drops by the riser while the mean of the height scan moves by a fraction of it; the step state carries
-    the base's height above that mean."""
-    pyramid = {"terrain": {"proportions": {"pyramid_stairs": 1.0}, "rows": 2, "cols": 1}}
+    the base's height above that mean where scan_weight > 0, and nothing at the default 0."""
+    pyramid = {"terrain": {"proportions": {"pyramid_stairs": 1.0}, "rows": 2, "cols": 1},
+               "rewards": {"terms": {"base_height": {"weight": -10.0, "params": {"target": 0.64, "scan_weight": 1.0}}}}}
     env = _env(CLEAN, pyramid, n=2)
     env.curriculum.levels[:] = 1
     env.reset()
@@ -430,3 +431,5 @@ def test_base_height_over_the_scan_mean_moves_smoothly_past_a_nosing():
     state, *_ = env._evaluate()
     assert state.base_height_scan == pytest.approx(z - scan_h.mean(axis=1))
     assert state.base_height == pytest.approx(z - base_h)
+    env.terms["base_height"].params["scan_weight"] = 0.0  # the default: not computed
+    assert env._evaluate()[0].base_height_scan is None
