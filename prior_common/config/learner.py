@@ -108,6 +108,11 @@ class LearnerConfig(BaseModel):
     critic_hidden_dims: list[int] = Field(default=[512, 256, 128], description="critic MLP on [v_t, o_t, m_t, phase]")
     activation: str = Field(default="elu", description="activation of all MLPs and the CNN")
     init_noise_std: float = Field(default=1.0, gt=0, description="initial std of the Gaussian policy (learnable)")
+    max_action_std: float | None = Field(
+        default=None, gt=0, description="upper bound on each action's std where the policy samples and PPO scores "
+        "it (rsl-rl's std_range; the parameter may sit above it, its gradient is then zero). None: unbounded. "
+        "The terrain teacher's entropy bonus grew its ankle-roll std to 0.67 rad, and acting with that noise "
+        "it fell on 10 of 20 level-4 pyramids against 1 of 20 on its mean: the curriculum judged the noise")
     height_scan_scale: float = Field(
         default=1.0, gt=0, description="factor on the height scan (m, ~0.1 on flat ground) where the teacher actor "
         "and the critic read it (legged_gym's 5). With Adam a weight moves by about the learning rate per step "

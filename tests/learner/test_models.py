@@ -213,3 +213,19 @@ def test_depth_encoder_encodes_each_distinct_stack_once_with_the_same_features_a
         grads.append([p.grad.clone() for p in encoder.parameters()])
     for fast, slow in zip(*grads):  # equal up to fp32 summation order
         assert (fast - slow).norm() <= 1e-4 * slow.norm()
+
+
+def test_max_action_std_bounds_the_sampled_noise_and_the_scored_log_prob():
+    cfg = small_config(use_depth=False, max_action_std=0.25)
+    actor = PriorActor(ObsDims(depth=None), cfg)
+    with torch.no_grad():
+        actor.distribution.std_param.copy_(torch.linspace(0.1, 0.7, 12))  # as a trained teacher's: ankle rolls 0.66
+    inputs = actor_inputs(4000, cfg, ObsDims(depth=None))
+    actions = actor(inputs, stochastic_output=True)
+    noise_std = (actions - actor(inputs, stochastic_output=False)).std(dim=0)
+    assert float(noise_std.max()) < 0.27 and float(noise_std.min()) > 0.08
+    assert torch.allclose(actor.output_std[0], torch.linspace(0.1, 0.7, 12).clamp(max=0.25))
+    unbounded = PriorActor(ObsDims(depth=None), small_config(use_depth=False))
+    unbounded.load_state_dict(actor.state_dict())
+    unbounded(inputs, stochastic_output=True)
+    assert float(unbounded.output_std.max()) == pytest.approx(0.7)

@@ -52,7 +52,7 @@ class PriorActor(MLPModel):
         self._estimate_dim = cfg.estimate_dim  # read by _get_latent_dim during MLPModel.__init__
         template = TensorDict({PROPRIO: torch.zeros(1, dims.proprio), PHASE: torch.zeros(1, dims.phase)},
                               batch_size=[1])
-        distribution = {"class_name": GaussianDistribution, "init_std": cfg.init_noise_std, "std_type": "scalar"}
+        distribution = gaussian_cfg(cfg)
         super().__init__(template, {"actor": [PROPRIO, PHASE]}, "actor", dims.num_actions, cfg.actor_hidden_dims,
                          cfg.activation, obs_normalization=False, distribution_cfg=distribution)
         self.dims = dims
@@ -176,8 +176,7 @@ class TeacherActor(PriorActor):
                                            batch_size=[1]),
                           {"actor": [PROPRIO, PHASE]}, "actor", dims.num_actions, cfg.actor_hidden_dims,
                           cfg.activation, obs_normalization=False,
-                          distribution_cfg={"class_name": GaussianDistribution, "init_std": cfg.init_noise_std,
-                                            "std_type": "scalar"})
+                          distribution_cfg=gaussian_cfg(cfg))
         self.dims = dims
         self.height_scan_scale = cfg.height_scan_scale
         self.input_groups = input_groups(  # the latent is [o_t, v_t, m_t, phase]
@@ -200,6 +199,13 @@ class TeacherActor(PriorActor):
         dtype = obs[PHASE].dtype
         return torch.cat([proprio, obs[BASE_LIN_VEL].to(dtype), (obs[HEIGHT_SCAN] * self.height_scan_scale).to(dtype),
                           obs[PHASE]], dim=-1)
+
+
+def gaussian_cfg(cfg: LearnerConfig) -> dict:
+    """rsl-rl's Gaussian head with a learned per-action std, bounded above by learner.max_action_std."""
+    upper = cfg.max_action_std if cfg.max_action_std is not None else 1e6
+    return {"class_name": GaussianDistribution, "init_std": cfg.init_noise_std, "std_type": "scalar",
+            "std_range": (1e-6, upper)}
 
 
 def input_groups(sizes: dict[str, int], order: list[str]) -> dict[str, slice]:
