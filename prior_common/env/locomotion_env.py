@@ -297,6 +297,13 @@ class LocomotionEnv:
             return None
         return np.nan_to_num(self.qpos[:, 2] - scan_h.mean(axis=1))
 
+    def _heading_error(self) -> np.ndarray | None:
+        """heading − yaw (n,) of steered envs, 0 elsewhere, where a term tracks velocity in the heading frame."""
+        if not any(term.params.get("frame") == "heading" for term in self.terms.values()):
+            return None
+        error = np.angle(np.exp(1j * (self.heading - O.yaw_of(self.qpos[:, 3:7]))))
+        return np.where(self.steered, error, 0.0)
+
     def _foot_height_ahead(self, feet: np.ndarray, feet_vel: np.ndarray, feet_h: np.ndarray) -> np.ndarray | None:
         """Soles (n, 2) above the highest terrain from under them to swing_height's `lookahead` ahead along
         their horizontal travel (the base's heading for a foot moving slower than 0.1 m/s); None at lookahead 0."""
@@ -463,7 +470,7 @@ class LocomotionEnv:
             foot_edge_distance=edge, failed=failed, theta_d=self.gait.theta_d, dtheta_d=self.gait.dtheta_d,
             contact_ref=self.gait.contact_ref, standing=self.gait.standing, ankle_idx=self.gait.ankle_indices,
             foot_height_ahead=self._foot_height_ahead(feet, feet_vel, feet_h),
-            base_height_scan=self._base_height_scan(scan_h),
+            base_height_scan=self._base_height_scan(scan_h), heading_error=self._heading_error(),
         )
         if np.any(diverged):  # keep NaNs out of rewards; those envs are reset right after
             for name in ("base_lin_vel", "base_ang_vel", "projected_gravity", "foot_vel", "foot_height", "torques",

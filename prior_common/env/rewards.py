@@ -56,6 +56,9 @@ class StepState:
     foot_height_ahead: np.ndarray | None = None
     # (N,) base above the mean of the height-scan points (the env computes it where base_height's scan_weight > 0)
     base_height_scan: np.ndarray | None = None
+    # (N,) heading − yaw (rad, wrapped) of envs steered to a heading, 0 for the others; where a term's `frame` is
+    # "heading" (the env computes it then; None: the commands are taken in the base frame)
+    heading_error: np.ndarray | None = None
 
 
 RewardFn = Callable[[StepState, dict], np.ndarray]
@@ -73,9 +76,21 @@ def _moving(s: StepState) -> np.ndarray:
 
 # ---- task tracking ------------------------------------------------------------------------
 
+def commanded_planar_velocity(s: StepState, p: dict) -> np.ndarray:
+    """(N, 2) the commanded (vx, vy) in the base frame. With `frame: heading`, a steered env's command is
+    along its target heading rather than the way the base faces, R(heading − yaw)·(vx, vy): walking at the
+    commanded speed in another direction (along the steps of a pyramid instead of down them) then earns
+    what walking that far off the command earns."""
+    v = s.commands[:, :2]
+    if p.get("frame", "base") != "heading" or s.heading_error is None:
+        return v
+    c, sn = np.cos(s.heading_error), np.sin(s.heading_error)
+    return np.stack([c * v[:, 0] - sn * v[:, 1], sn * v[:, 0] + c * v[:, 1]], axis=1)
+
+
 @reward
 def track_lin_vel_xy(s, p):
-    err = np.sum((s.commands[:, :2] - s.base_lin_vel[:, :2]) ** 2, axis=1)
+    err = np.sum((commanded_planar_velocity(s, p) - s.base_lin_vel[:, :2]) ** 2, axis=1)
     return np.exp(-err / p.get("sigma", 0.25))
 
 
@@ -84,12 +99,12 @@ def track_ang_vel_z(s, p):
     """exp(−(ω_cmd − ω)²/σ). With `lin_gate_sigma` > 0 it is paid in proportion to how well the commanded
     planar velocity is tracked, × exp(−|v_cmd − v|²/lin_gate_sigma): a robot standing still when asked to
     walk earns neither term (ungated, it keeps the yaw term in full, and standing at the top of a flight
-    of stairs can pay more per step than descending it)."""
+    of stairs can pay more per step than descending it). `frame` as track_lin_vel_xy's, for the gate."""
     err = (s.commands[:, 2] - s.base_ang_vel[:, 2]) ** 2
     r = np.exp(-err / p.get("sigma", 0.25))
     gate = float(p.get("lin_gate_sigma", 0.0))
     if gate > 0:
-        r = r * np.exp(-np.sum((s.commands[:, :2] - s.base_lin_vel[:, :2]) ** 2, axis=1) / gate)
+        r = r * np.exp(-np.sum((commanded_planar_velocity(s, p) - s.base_lin_vel[:, :2]) ** 2, axis=1) / gate)
     return r
 
 

@@ -335,6 +335,12 @@ def test_steered_commands_follow_the_heading_error_every_step():
         assert obs["proprio"][:, 8] == pytest.approx(env.commands[:, 2] * O.COMMAND_SCALE[2], abs=1e-6)  # what the policy reads
         obs = env.step(np.zeros((4, 12)))[0]
     assert np.ptp(env.commands[:, 2]) > 0  # each env steers to its own heading
+    assert env._evaluate()[0].heading_error is None  # no term tracks in the heading frame
+    env.terms["track_lin_vel_xy"].params["frame"] = "heading"
+    env.steered[0] = False
+    error = env._evaluate()[0].heading_error
+    yaw = O.yaw_of(env.qpos[:, 3:7])
+    assert error[0] == 0.0 and error[1:] == pytest.approx(np.angle(np.exp(1j * (env.heading - yaw)))[1:])
     off = LocomotionEnv(make_config(PLANE, CLEAN), num_envs=4, seed=3)
     off.reset()
     assert not off.steered.any()  # the default: fixed yaw-rate commands
