@@ -136,7 +136,7 @@ class RandomizationConfig(Strict):
 
 class RewardTerm(Strict):
     weight: float
-    params: dict[str, float | str | list[str]] = Field(default_factory=dict)  # numbers, a name (frame), joints
+    params: dict[str, float | list[str]] = Field(default_factory=dict)  # numbers, or names (joints)
 
 
 def default_reward_terms() -> dict[str, RewardTerm]:
@@ -189,9 +189,9 @@ def _positive_lambda(params: dict) -> None:
         raise ValueError(f"lambda must be > 0, got {params['lambda']}")
 
 
-def _velocity_frame(params: dict) -> None:
-    if params.get("frame", "base") not in ("base", "heading"):
-        raise ValueError(f"frame must be 'base' or 'heading', got {params['frame']!r}")
+def _heading_weight(params: dict) -> None:
+    if "heading_weight" in params and not 0 <= float(params["heading_weight"]) <= 1:  # type: ignore[arg-type]
+        raise ValueError(f"heading_weight must be in [0, 1], got {params['heading_weight']}")
 
 
 # Checks of a term's params, run when the config is loaded (a bad name fails there, not at the first step).
@@ -199,8 +199,8 @@ PARAM_CHECKS = {
     "joint_deviation": lambda p: C.leg_joint_indices(p.get("joints", ())),
     **{name: _positive_lambda for name in ("gait_pos", "gait_vel", "gait_delta", "gait_ankle", "gait_contact")},
     "swing_height": lambda p: _non_negative(p, "lookahead"),
-    "track_lin_vel_xy": _velocity_frame,
-    "track_ang_vel_z": lambda p: (_non_negative(p, "lin_gate_sigma"), _velocity_frame(p)),
+    "track_lin_vel_xy": _heading_weight,
+    "track_ang_vel_z": lambda p: (_non_negative(p, "lin_gate_sigma"), _heading_weight(p)),
 }
 
 LANDING_TERMS = ("feet_air_time", "feet_slide", "double_air", "swing_height", "stumble", "foot_edge")

@@ -299,7 +299,7 @@ class LocomotionEnv:
 
     def _heading_error(self) -> np.ndarray | None:
         """heading − yaw (n,) of steered envs, 0 elsewhere, where a term tracks velocity in the heading frame."""
-        if not any(term.params.get("frame") == "heading" for term in self.terms.values()):
+        if not any(float(term.params.get("heading_weight", 0.0)) > 0 for term in self.terms.values()):
             return None
         error = np.angle(np.exp(1j * (self.heading - O.yaw_of(self.qpos[:, 3:7]))))
         return np.where(self.steered, error, 0.0)

@@ -56,8 +56,8 @@ class StepState:
     foot_height_ahead: np.ndarray | None = None
     # (N,) base above the mean of the height-scan points (the env computes it where base_height's scan_weight > 0)
     base_height_scan: np.ndarray | None = None
-    # (N,) heading − yaw (rad, wrapped) of envs steered to a heading, 0 for the others; where a term's `frame` is
-    # "heading" (the env computes it then; None: the commands are taken in the base frame)
+    # (N,) heading − yaw (rad, wrapped) of envs steered to a heading, 0 for the others; where a term's
+    # `heading_weight` is > 0 (the env computes it then; None: the commands are taken in the base frame)
     heading_error: np.ndarray | None = None
 
 
@@ -77,14 +77,15 @@ def _moving(s: StepState) -> np.ndarray:
 # ---- task tracking ------------------------------------------------------------------------
 
 def commanded_planar_velocity(s: StepState, p: dict) -> np.ndarray:
-    """(N, 2) the commanded (vx, vy) in the base frame. With `frame: heading`, a steered env's command is
-    along its target heading rather than the way the base faces, R(heading − yaw)·(vx, vy): walking at the
-    commanded speed in another direction (along the steps of a pyramid instead of down them) then earns
-    what walking that far off the command earns."""
+    """(N, 2) the commanded (vx, vy) in the base frame. With `heading_weight` w > 0, a steered env's command is
+    turned towards its target heading, R(w·(heading − yaw))·(vx, vy) (w 1: the heading frame): walking at the
+    commanded speed in another direction (along the steps of a pyramid instead of down them) then earns what
+    walking that far off the command earns."""
     v = s.commands[:, :2]
-    if p.get("frame", "base") != "heading" or s.heading_error is None:
+    w = float(p.get("heading_weight", 0.0))
+    if w == 0 or s.heading_error is None:
         return v
-    c, sn = np.cos(s.heading_error), np.sin(s.heading_error)
+    c, sn = np.cos(w * s.heading_error), np.sin(w * s.heading_error)
     return np.stack([c * v[:, 0] - sn * v[:, 1], sn * v[:, 0] + c * v[:, 1]], axis=1)
 
 
@@ -99,7 +100,7 @@ def track_ang_vel_z(s, p):
     """exp(−(ω_cmd − ω)²/σ). With `lin_gate_sigma` > 0 it is paid in proportion to how well the commanded
     planar velocity is tracked, × exp(−|v_cmd − v|²/lin_gate_sigma): a robot standing still when asked to
     walk earns neither term (ungated, it keeps the yaw term in full, and standing at the top of a flight
-    of stairs can pay more per step than descending it). `frame` as track_lin_vel_xy's, for the gate."""
+    of stairs can pay more per step than descending it). `heading_weight` as track_lin_vel_xy's, for the gate."""
     err = (s.commands[:, 2] - s.base_ang_vel[:, 2]) ** 2
     r = np.exp(-err / p.get("sigma", 0.25))
     gate = float(p.get("lin_gate_sigma", 0.0))

@@ -336,7 +336,7 @@ def test_steered_commands_follow_the_heading_error_every_step():
         obs = env.step(np.zeros((4, 12)))[0]
     assert np.ptp(env.commands[:, 2]) > 0  # each env steers to its own heading
     assert env._evaluate()[0].heading_error is None  # no term tracks in the heading frame
-    env.terms["track_lin_vel_xy"].params["frame"] = "heading"
+    env.terms["track_lin_vel_xy"].params["heading_weight"] = 1.0
     env.steered[0] = False
     error = env._evaluate()[0].heading_error
     yaw = O.yaw_of(env.qpos[:, 3:7])

@@ -55,17 +55,20 @@ def test_track_lin_vel_xy():
 
 
 def test_velocity_tracked_in_the_heading_frame_pays_nothing_for_walking_along_the_steps():
-    """frame heading: env 0 faces its heading and walks the command; env 1 walks the same 0.5 m/s but 90° off its
+    """heading_weight 1 (the heading frame): env 0 faces its heading and walks the command; env 1 walks the same 0.5 m/s but 90° off its
     heading (along a pyramid's steps rather than down them); env 2 is not steered (error 0)."""
     s = state(n=3, commands=np.array([[0.5, 0.0, 0.0], [0.5, 0.0, 0.0], [0.5, 0.0, 0.0]]),
               base_lin_vel=np.array([[0.5, 0.0, 0.0], [0.5, 0.0, 0.0], [0.5, 0.0, 0.0]]),
               heading_error=np.array([0.0, math.pi / 2, 0.0]))
     assert r("track_lin_vel_xy", s) == pytest.approx([1.0, 1.0, 1.0])  # the base frame: walking anywhere pays
     # in the base frame the heading's command is (0, 0.5): the error is |(0.5, -0.5)|² = 0.5
-    assert r("track_lin_vel_xy", s, frame="heading") == pytest.approx([1.0, math.exp(-0.5 / 0.25), 1.0])
-    assert r("track_ang_vel_z", s, lin_gate_sigma=0.1, frame="heading") == pytest.approx([1.0, math.exp(-5.0), 1.0])
+    assert r("track_lin_vel_xy", s, heading_weight=1.0) == pytest.approx([1.0, math.exp(-0.5 / 0.25), 1.0])
+    assert r("track_ang_vel_z", s, lin_gate_sigma=0.1, heading_weight=1.0) == pytest.approx([1.0, math.exp(-5.0), 1.0])
+    # half way: the command turned 45° towards the heading, |(0.5, 0) - 0.5 (cos 45°, sin 45°)|² = 0.25 (2 - √2)
+    half = r("track_lin_vel_xy", s, heading_weight=0.5)
+    assert half == pytest.approx([1.0, math.exp(-0.25 * (2 - math.sqrt(2)) / 0.25), 1.0])
     s.heading_error = None  # not computed: the base frame
-    assert r("track_lin_vel_xy", s, frame="heading") == pytest.approx([1.0, 1.0, 1.0])
+    assert r("track_lin_vel_xy", s, heading_weight=1.0) == pytest.approx([1.0, 1.0, 1.0])
 
 
 @covers("track_ang_vel_z")
@@ -91,8 +94,8 @@ def test_a_negative_yaw_gate_is_refused():
 
     with pytest.raises(ValueError, match="lin_gate_sigma must be >= 0"):
         load_preset("flat-blind", {"rewards": {"terms": {"track_ang_vel_z": {"params": {"lin_gate_sigma": -1}}}}})
-    with pytest.raises(ValueError, match="frame must be 'base' or 'heading', got 'world'"):
-        load_preset("flat-blind", {"rewards": {"terms": {"track_lin_vel_xy": {"params": {"frame": "world"}}}}})
+    with pytest.raises(ValueError, match=r"heading_weight must be in \[0, 1\], got 1.5"):
+        load_preset("flat-blind", {"rewards": {"terms": {"track_lin_vel_xy": {"params": {"heading_weight": 1.5}}}}})
 
 
 # ---- stability ----------------------------------------------------------------------------

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Stage B16 of the terrain teacher (session 2026-12-24, the fourth): B15's latest checkpoint (its std bound at 0.25
 # kept) resumed with the planar velocity tracked in the heading frame (track_lin_vel_xy and the yaw term's gate,
-# frame: heading). B15 fell less on level-5 pyramids than B10 (0.40 against 0.57-0.63) and stalled more (0.30-0.37):
+# heading_weight 1; run as frame=heading, the parameter's first name). B15 fell less on level-5 pyramids than B10 (0.40 against 0.57-0.63) and stalled more (0.30-0.37):
 # its stalled robots walk at the commanded speed along the steps, which the base-frame term pays in full.
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
@@ -13,5 +13,5 @@ start=training/terrain-teacher/b16/latest.pt
 [ -f $run/checkpoints/latest.pt ] || cp "$start" $run/checkpoints/latest.pt
 .venv/bin/python -m prior_cli train --preset terrain-teacher --out $run --iterations 20000 --resume \
   --set learner.max_action_std=0.25 \
-  --set rewards.terms.track_lin_vel_xy.params.frame=heading --set rewards.terms.track_ang_vel_z.params.frame=heading \
+  --set rewards.terms.track_lin_vel_xy.params.heading_weight=1 --set rewards.terms.track_ang_vel_z.params.heading_weight=1 \
   >> $run.log 2>&1

@@ -15,5 +15,5 @@ start=training/terrain-teacher/b17/latest.pt
 [ -f $run/checkpoints/latest.pt ] || cp "$start" $run/checkpoints/latest.pt
 .venv/bin/python -m prior_cli train --preset terrain-teacher --out $run --iterations 20000 --resume \
   --set learner.max_action_std=0.25 --set commands.heading_fraction=1.0 \
-  --set rewards.terms.track_lin_vel_xy.params.frame=heading --set rewards.terms.track_ang_vel_z.params.frame=heading \
+  --set rewards.terms.track_lin_vel_xy.params.heading_weight=1 --set rewards.terms.track_ang_vel_z.params.heading_weight=1 \
   >> $run.log 2>&1
