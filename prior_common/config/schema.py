@@ -190,8 +190,9 @@ def _positive_lambda(params: dict) -> None:
 
 
 def _heading_weight(params: dict) -> None:
-    if "heading_weight" in params and not 0 <= float(params["heading_weight"]) <= 1:  # type: ignore[arg-type]
-        raise ValueError(f"heading_weight must be in [0, 1], got {params['heading_weight']}")
+    for key in ("heading_weight", "bearing_weight"):
+        if key in params and not 0 <= float(params[key]) <= 1:  # type: ignore[arg-type]
+            raise ValueError(f"{key} must be in [0, 1], got {params[key]}")
 
 
 # Checks of a term's params, run when the config is loaded (a bad name fails there, not at the first step).

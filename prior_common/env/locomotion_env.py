@@ -304,6 +304,16 @@ class LocomotionEnv:
         error = np.angle(np.exp(1j * (self.heading - O.yaw_of(self.qpos[:, 3:7]))))
         return np.where(self.steered, error, 0.0)
 
+    def _bearing_error(self, radius: float = 0.5) -> np.ndarray | None:
+        """bearing from the episode's start − yaw (n,) where a term tracks velocity away from the start: envs over
+        `radius` from it whose command is straight or steered (one told to turn in place or circle is not)."""
+        if not any(float(term.params.get("bearing_weight", 0.0)) > 0 for term in self.terms.values()):
+            return None
+        d = self.qpos[:, :2] - self.start_xy
+        error = np.angle(np.exp(1j * (np.arctan2(d[:, 1], d[:, 0]) - O.yaw_of(self.qpos[:, 3:7]))))
+        applies = (np.linalg.norm(d, axis=1) > radius) & (self.steered | (self.commands[:, 2] == 0))
+        return np.where(applies, error, 0.0)
+
     def _foot_height_ahead(self, feet: np.ndarray, feet_vel: np.ndarray, feet_h: np.ndarray) -> np.ndarray | None:
         """Soles (n, 2) above the highest terrain from under them to swing_height's `lookahead` ahead along
         their horizontal travel (the base's heading for a foot moving slower than 0.1 m/s); None at lookahead 0."""
@@ -471,6 +481,7 @@ class LocomotionEnv:
             contact_ref=self.gait.contact_ref, standing=self.gait.standing, ankle_idx=self.gait.ankle_indices,
             foot_height_ahead=self._foot_height_ahead(feet, feet_vel, feet_h),
             base_height_scan=self._base_height_scan(scan_h), heading_error=self._heading_error(),
+            bearing_error=self._bearing_error(),
         )
         if np.any(diverged):  # keep NaNs out of rewards; those envs are reset right after
             for name in ("base_lin_vel", "base_ang_vel", "projected_gravity", "foot_vel", "foot_height", "torques",

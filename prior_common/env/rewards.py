@@ -59,6 +59,9 @@ class StepState:
     # (N,) heading − yaw (rad, wrapped) of envs steered to a heading, 0 for the others; where a term's
     # `heading_weight` is > 0 (the env computes it then; None: the commands are taken in the base frame)
     heading_error: np.ndarray | None = None
+    # (N,) bearing of the base from its episode start − yaw (rad, wrapped) where it is over 0.5 m from the start
+    # and its command is steered or of yaw rate 0, else 0; where a term's `bearing_weight` is > 0
+    bearing_error: np.ndarray | None = None
 
 
 RewardFn = Callable[[StepState, dict], np.ndarray]
@@ -77,15 +80,20 @@ def _moving(s: StepState) -> np.ndarray:
 # ---- task tracking ------------------------------------------------------------------------
 
 def commanded_planar_velocity(s: StepState, p: dict) -> np.ndarray:
-    """(N, 2) the commanded (vx, vy) in the base frame. With `heading_weight` w > 0, a steered env's command is
-    turned towards its target heading, R(w·(heading − yaw))·(vx, vy) (w 1: the heading frame): walking at the
-    commanded speed in another direction (along the steps of a pyramid instead of down them) then earns what
-    walking that far off the command earns."""
+    """(N, 2) the commanded (vx, vy) in the base frame, turned by `heading_weight` × heading_error (w 1: the
+    heading frame of a steered command) and `bearing_weight` × bearing_error (1: the command taken along the
+    way the base has come from its start, i.e. away from it). Walking at the commanded speed in another direction
+    (along a pyramid's steps instead of down them, in circles in a pit) then earns what walking that far off the
+    command earns."""
     v = s.commands[:, :2]
-    w = float(p.get("heading_weight", 0.0))
-    if w == 0 or s.heading_error is None:
+    angle = np.zeros(len(v))
+    for name, error in (("heading_weight", s.heading_error), ("bearing_weight", s.bearing_error)):
+        w = float(p.get(name, 0.0))
+        if w != 0 and error is not None:
+            angle = angle + w * error
+    if not angle.any():
         return v
-    c, sn = np.cos(w * s.heading_error), np.sin(w * s.heading_error)
+    c, sn = np.cos(angle), np.sin(angle)
     return np.stack([c * v[:, 0] - sn * v[:, 1], sn * v[:, 0] + c * v[:, 1]], axis=1)
 
 
@@ -100,7 +108,7 @@ def track_ang_vel_z(s, p):
     """exp(−(ω_cmd − ω)²/σ). With `lin_gate_sigma` > 0 it is paid in proportion to how well the commanded
     planar velocity is tracked, × exp(−|v_cmd − v|²/lin_gate_sigma): a robot standing still when asked to
     walk earns neither term (ungated, it keeps the yaw term in full, and standing at the top of a flight
-    of stairs can pay more per step than descending it). `heading_weight` as track_lin_vel_xy's, for the gate."""
+    of stairs can pay more per step than descending it). `heading_weight` and `bearing_weight` as track_lin_vel_xy's, for the gate."""
     err = (s.commands[:, 2] - s.base_ang_vel[:, 2]) ** 2
     r = np.exp(-err / p.get("sigma", 0.25))
     gate = float(p.get("lin_gate_sigma", 0.0))

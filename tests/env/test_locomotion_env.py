@@ -341,6 +341,14 @@ def test_steered_commands_follow_the_heading_error_every_step():
     error = env._evaluate()[0].heading_error
     yaw = O.yaw_of(env.qpos[:, 3:7])
     assert error[0] == 0.0 and error[1:] == pytest.approx(np.angle(np.exp(1j * (env.heading - yaw)))[1:])
+    assert env._evaluate()[0].bearing_error is None
+    env.terms["track_lin_vel_xy"].params["bearing_weight"] = 1.0
+    env.start_xy[:] = env.qpos[:, :2]
+    env.start_xy[:2, 0] -= 1.0  # envs 0, 1 came 1 m along +x; 2, 3 are at their start
+    env.steered[:2] = False
+    env.commands[:2, 2] = [0.0, 0.3]  # env 0: straight ahead; env 1: told to turn, not judged
+    bearing = env._evaluate()[0].bearing_error
+    assert bearing[0] == pytest.approx(np.angle(np.exp(-1j * yaw[0]))) and bearing[1:].tolist() == [0.0, 0.0, 0.0]
     off = LocomotionEnv(make_config(PLANE, CLEAN), num_envs=4, seed=3)
     off.reset()
     assert not off.steered.any()  # the default: fixed yaw-rate commands

@@ -358,3 +358,14 @@ def test_compute_rewards_weights_times_dt():
     assert total == pytest.approx(sum(parts.values()))
     clipped, _ = compute_rewards(s, terms, only_positive=True)
     assert clipped == pytest.approx(np.clip(total, 0, None)) and clipped[1] == 0.0
+
+
+def test_velocity_tracked_away_from_the_start_pays_nothing_for_circling():
+    """bearing_weight 1: env 0 walks the command straight away from its start (bearing error 0); env 1 walks it
+    at 90° to the way it came (circling in a pit, along a pyramid's steps); env 2 is near its start (error 0)."""
+    s = state(n=3, commands=np.array([[0.5, 0.0, 0.0]] * 3), base_lin_vel=np.array([[0.5, 0.0, 0.0]] * 3),
+              bearing_error=np.array([0.0, -math.pi / 2, 0.0]))
+    assert r("track_lin_vel_xy", s) == pytest.approx([1.0, 1.0, 1.0])
+    assert r("track_lin_vel_xy", s, bearing_weight=1.0) == pytest.approx([1.0, math.exp(-0.5 / 0.25), 1.0])
+    s.heading_error = np.array([0.0, math.pi / 2, 0.0])  # the two turns add
+    assert r("track_lin_vel_xy", s, bearing_weight=1.0, heading_weight=1.0) == pytest.approx([1.0, 1.0, 1.0])
