@@ -134,9 +134,20 @@ class RandomizationConfig(Strict):
         return _check_range(v, f"randomization.{info.field_name}")
 
 
+# Params whose value here means "off" (the term as without them): dropped when a config is built, so a config
+# that sets one to it is the config that never named it (a shipped policy's record, from before the param, stays
+# equal to a preset that pins it off).
+NEUTRAL_PARAMS = {"heading_weight": 0.0, "bearing_weight": 0.0}
+
+
 class RewardTerm(Strict):
     weight: float
     params: dict[str, float | list[str]] = Field(default_factory=dict)  # numbers, or names (joints)
+
+    @field_validator("params")
+    @classmethod
+    def _drop_neutral(cls, v: dict) -> dict:
+        return {k: x for k, x in v.items() if not (k in NEUTRAL_PARAMS and x == NEUTRAL_PARAMS[k])}
 
 
 def default_reward_terms() -> dict[str, RewardTerm]:

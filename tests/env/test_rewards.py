@@ -369,3 +369,12 @@ def test_velocity_tracked_away_from_the_start_pays_nothing_for_circling():
     assert r("track_lin_vel_xy", s, bearing_weight=1.0) == pytest.approx([1.0, math.exp(-0.5 / 0.25), 1.0])
     s.heading_error = np.array([0.0, math.pi / 2, 0.0])  # the two turns add
     assert r("track_lin_vel_xy", s, bearing_weight=1.0, heading_weight=1.0) == pytest.approx([1.0, 1.0, 1.0])
+
+
+def test_a_direction_weight_of_zero_is_the_config_that_never_named_it():
+    from prior_common.config import load_preset
+
+    pinned = load_preset("flat-blind", {"rewards": {"terms": {"track_lin_vel_xy": {"params": {"bearing_weight": 0.0}}}}})
+    assert pinned.model_dump() == load_preset("flat-blind").model_dump()
+    on = load_preset("flat-blind", {"rewards": {"terms": {"track_lin_vel_xy": {"params": {"bearing_weight": 0.5}}}}})
+    assert on.rewards.terms["track_lin_vel_xy"].params["bearing_weight"] == 0.5

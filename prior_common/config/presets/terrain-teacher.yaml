@@ -38,8 +38,12 @@ rewards:
     # level-5 pyramids: 18 of 20 stood at the top earning 0.035 per step (0.028 of it this term, in full), the one
     # that descended 0.030. Within 900 iterations level-5 pyramid success went 0 -> 0.55, stalls 0.9 -> 0 (the gate,
     # lin_gate_sigma 0.1, is flat-blind's since)
-    track_ang_vel_z: {weight: 1.5}
-    track_lin_vel_xy: {weight: 3.0}
+    # B19: both judged along the way the base has come from its start (bearing_weight 1), after B11-B15 stalled on
+    # level-5 pyramids at the commanded speed along the steps (paid in full in the base frame) and B16-B18's
+    # heading frame cost the pits (a random heading makes the robot climb out at an angle to the risers). Within
+    # 850 iterations of B15: level-5 pyramids 0.23 -> 0.87, stalls 0.37 -> 0, inverted stairs 0.87
+    track_ang_vel_z: {weight: 1.5, params: {bearing_weight: 1.0}}
+    track_lin_vel_xy: {weight: 3.0, params: {bearing_weight: 1.0}}
     # B9: 0 (from -1), as Isaac Lab's H1 and G1 rough-terrain configs: a stair moves the base up or down, and on
     # level-3/4 pyramids B8's descents earned 0.033 per step against 0.039 for standing at the top, lin_vel_z
     # -0.0025 of the difference. Within 600 iterations inverted stairs' level went 4.6 -> 5.2
@@ -65,6 +69,9 @@ learner:
   # default 1e-3 the first update's KL was 0.77); entropy 0.005 with the noise restarted at 0.25 (stage B6);
   # issue 18's cheaper 3 x 2 update comes from cpu-small, through flat-blind
   learning_rate: 0.0001
+  # B15: the entropy bonus had grown the ankle rolls' std to 0.66 rad, and acting with it the teacher fell on 10 of
+  # 20 level-4 pyramids against 1 of 20 on its mean (training/terrain-teacher/README.md)
+  max_action_std: 0.25
   entropy_coef: 0.005
   proprio_history_length: 1
   # The scan in metres is ~0.1 on flat ground and a stair changes it by the riser height: at scale 1
