@@ -200,7 +200,7 @@ def _positive_lambda(params: dict) -> None:
         raise ValueError(f"lambda must be > 0, got {params['lambda']}")
 
 
-def _heading_weight(params: dict) -> None:
+def _direction_weights(params: dict) -> None:
     for key in ("heading_weight", "bearing_weight"):
         if key in params and not 0 <= float(params[key]) <= 1:  # type: ignore[arg-type]
             raise ValueError(f"{key} must be in [0, 1], got {params[key]}")
@@ -211,8 +211,8 @@ PARAM_CHECKS = {
     "joint_deviation": lambda p: C.leg_joint_indices(p.get("joints", ())),
     **{name: _positive_lambda for name in ("gait_pos", "gait_vel", "gait_delta", "gait_ankle", "gait_contact")},
     "swing_height": lambda p: _non_negative(p, "lookahead"),
-    "track_lin_vel_xy": _heading_weight,
-    "track_ang_vel_z": lambda p: (_non_negative(p, "lin_gate_sigma"), _heading_weight(p)),
+    "track_lin_vel_xy": _direction_weights,
+    "track_ang_vel_z": lambda p: (_non_negative(p, "lin_gate_sigma"), _direction_weights(p)),
 }
 
 LANDING_TERMS = ("feet_air_time", "feet_slide", "double_air", "swing_height", "stumble", "foot_edge")

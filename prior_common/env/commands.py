@@ -27,9 +27,14 @@ def sample_headings(cfg: CommandConfig, commands: np.ndarray, rng: np.random.Gen
     return steered, rng.uniform(-np.pi, np.pi, size=len(commands))
 
 
+def wrap_angle(x: np.ndarray) -> np.ndarray:
+    """Angles (rad) wrapped to (-π, π]."""
+    return np.angle(np.exp(1j * x))
+
+
 def heading_yaw_rate(cfg: CommandConfig, heading: np.ndarray, yaw: np.ndarray) -> np.ndarray:
     """The yaw-rate command that turns a base at `yaw` towards `heading`, within the ang_vel_z range."""
-    error = np.angle(np.exp(1j * (heading - yaw)))  # wrapped to (-π, π]
+    error = wrap_angle(heading - yaw)
     return np.clip(cfg.heading_stiffness * error, cfg.ang_vel_z[0], cfg.ang_vel_z[1])
 
 

@@ -16,7 +16,7 @@ from mujoco import batch as mjbatch
 from prior_common.config.schema import PriorConfig
 from prior_common.env import observations as O
 from prior_common.env.commands import (commanded_distance, heading_yaw_rate, integrate_commanded_pose, sample_commands,
-                                       sample_headings)
+                                       sample_headings, wrap_angle)
 from prior_common.env.randomization import DomainRandomizer
 from prior_common.env.rewards import StepState, compute_rewards
 from prior_common.env.scene import PARKED_HALF, PARKED_Z, build_scene
@@ -297,20 +297,22 @@ class LocomotionEnv:
             return None
         return np.nan_to_num(self.qpos[:, 2] - scan_h.mean(axis=1))
 
+    def _some_term_sets(self, param: str) -> bool:
+        return any(float(term.params.get(param, 0.0)) > 0 for term in self.terms.values())
+
     def _heading_error(self) -> np.ndarray | None:
         """heading − yaw (n,) of steered envs, 0 elsewhere, where a term tracks velocity in the heading frame."""
-        if not any(float(term.params.get("heading_weight", 0.0)) > 0 for term in self.terms.values()):
+        if not self._some_term_sets("heading_weight"):
             return None
-        error = np.angle(np.exp(1j * (self.heading - O.yaw_of(self.qpos[:, 3:7]))))
-        return np.where(self.steered, error, 0.0)
+        return np.where(self.steered, wrap_angle(self.heading - O.yaw_of(self.qpos[:, 3:7])), 0.0)
 
     def _bearing_error(self, radius: float = 0.5) -> np.ndarray | None:
         """bearing from the episode's start − yaw (n,) where a term tracks velocity away from the start: envs over
         `radius` from it whose command is straight or steered (one told to turn in place or circle is not)."""
-        if not any(float(term.params.get("bearing_weight", 0.0)) > 0 for term in self.terms.values()):
+        if not self._some_term_sets("bearing_weight"):
             return None
         d = self.qpos[:, :2] - self.start_xy
-        error = np.angle(np.exp(1j * (np.arctan2(d[:, 1], d[:, 0]) - O.yaw_of(self.qpos[:, 3:7]))))
+        error = wrap_angle(np.arctan2(d[:, 1], d[:, 0]) - O.yaw_of(self.qpos[:, 3:7]))
         applies = (np.linalg.norm(d, axis=1) > radius) & (self.steered | (self.commands[:, 2] == 0))
         return np.where(applies, error, 0.0)
 
