@@ -312,6 +312,19 @@ class LearnerRunner:
             with torch.no_grad():
                 self.actor.distribution.std_param.fill_(std)  # type: ignore[union-attr]
 
+    def _resumed_learning_rate(self, ckpt: dict) -> float:
+        """The saved rate (where PPO's adaptive schedule left it), unless the configured rate differs from the
+        one the checkpoint was trained under: then the user changed it for this resumption and it wins."""
+        def configured(learner_cfg: dict) -> float | None:
+            return (learner_cfg.get("distillation", {}) if self.cfg.algorithm == "distillation"
+                    else learner_cfg).get("learning_rate")
+        now = configured(self.cfg.model_dump())
+        if now != configured(json.loads(ckpt["learner_config"])):
+            print(f"[learner] learning rate {now:g} from the config (the checkpoint ran at "
+                  f"{float(ckpt['learning_rate']):g})", flush=True)
+            return float(now)
+        return float(ckpt["learning_rate"])
+
     def _at_this_height_scan_scale(self, ckpt: dict) -> dict:
         """The checkpoint with its actor's and critic's height-scan inputs rescaled where it read the scan at
         another learner.height_scan_scale: the same function under this run's scale."""
@@ -332,7 +345,7 @@ class LearnerRunner:
             print(f"[learner] {path}: no optimiser state saved, resuming with a fresh optimiser", flush=True)
         self.alg.load(self._at_this_height_scan_scale(ckpt), {"actor": True, "critic": True, "optimizer": has_optimizer,
                                                               "iteration": True}, strict=True)
-        self.alg.learning_rate = float(ckpt["learning_rate"])
+        self.alg.learning_rate = self._resumed_learning_rate(ckpt)
         for group in self.alg.optimizer.param_groups:
             group["lr"] = self.alg.learning_rate
         torch.set_rng_state(ckpt["torch_rng_state"].cpu())

@@ -129,6 +129,22 @@ def test_the_runner_distills_checkpoints_and_resumes(tmp_path):
     torch.testing.assert_close(runner.actor.distribution.std_param, runner.alg.teacher.distribution.std_param)
 
 
+def test_a_resumption_with_another_learning_rate_in_its_config_uses_it(tmp_path, capsys):
+    """DAgger's rate is constant: a user who resumes with --set learner.distillation.learning_rate=... gets that
+    rate; resumed with the same config, the saved one (PPO's adaptive schedule state, tests/learner/test_runner.py)."""
+    runner = _student(tmp_path)
+    runner.learn(1)
+    path = runner.save(tmp_path / "student.pt")
+    same = _student(tmp_path / "same")
+    same.load(path)
+    assert same.alg.learning_rate == pytest.approx(3e-3)
+    lowered = _student(tmp_path / "lowered", learning_rate=2e-4)
+    lowered.load(path)
+    assert lowered.alg.learning_rate == pytest.approx(2e-4)
+    assert all(group["lr"] == pytest.approx(2e-4) for group in lowered.alg.optimizer.param_groups)
+    assert "learning rate 0.0002 from the config (the checkpoint ran at 0.003)" in capsys.readouterr().out
+
+
 def test_a_recurrent_blind_teacher_warm_starts_a_privileged_student(tmp_path):
     """flat-blind -> terrain-teacher: the labels come from the teacher's own policy at act time (its
     histories and GRU state), and a few updates on a fixed batch bring the MLP student towards them."""
