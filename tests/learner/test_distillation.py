@@ -200,9 +200,6 @@ def test_the_presets_differ_from_their_base_in_what_their_names_say():
     assert changed("perceptive", "terrain-teacher") == {
         "name", "sensors.depth.enabled", "env.num_envs", "learner.algorithm", "learner.distillation.teacher",
         "learner.distillation.teacher_action_iterations", "learner.symmetry_coef", "learner.actor",
-        "learner.proprio_history_length", "learner.use_depth", "learner.num_threads",
-        # pinned to what the shipped student was distilled under (perceptive.yaml)
-        "learner.max_action_std", "rewards.terms.track_ang_vel_z.params.bearing_weight",
-        "rewards.terms.track_lin_vel_xy.params.bearing_weight"}
+        "learner.proprio_history_length", "learner.use_depth", "learner.num_threads"}
     student = load_preset("perceptive")
     assert student.learner.actor == "estimator" and student.learner.distillation.teacher == "terrain-teacher"

@@ -9,14 +9,7 @@ env:
   num_envs: 256
 sensors:
   depth: {enabled: true}
-# Pinned to the teacher's settings the shipped student (S3) was distilled under (B10's): stage B19 added these
-# to the teacher, and the next distillation, from B19, drops the pins
-rewards:
-  terms:
-    track_ang_vel_z: {params: {bearing_weight: 0.0}}
-    track_lin_vel_xy: {params: {bearing_weight: 0.0}}
 learner:
-  max_action_std: null
   actor: estimator
   use_depth: true
   proprio_history_length: 10
