@@ -197,9 +197,11 @@ def test_picking_an_env_makes_the_server_stream_it(chromium, viewer, sim):
         assert viewer.snapshot()["streamed_env"] == 0
         viewer.panels.env.value = "1"  # as the browser's dropdown does
         wait_for(lambda: viewer.snapshot()["streamed_env"] == 1, 20, what="the server to stream env 1")
-        wait_for(lambda: "env 1" in viewer.panels.depth.label and "**env 1**" in viewer.panels.vel_md.content, 20,
-                 what="the panels to show env 1")
-        assert "server streams env" not in viewer.panels.vel_md.content
+        # one condition, not a wait and then an assert: a frame renders the depth panel before the velocity table,
+        # so a check between the two sees env 1's depth beside the table of the frame before (streamed env 0)
+        wait_for(lambda: "env 1" in viewer.panels.depth.label and "**env 1**" in viewer.panels.vel_md.content
+                 and "server streams env" not in viewer.panels.vel_md.content, 20,
+                 what="the panels to show the streamed env 1")
         assert viewer.snapshot()["selected_env"] == 1
     finally:
         page.close()
