@@ -199,7 +199,8 @@ def test_the_presets_differ_from_their_base_in_what_their_names_say():
     # the student: the teacher's env with the camera on, PRIOR's actor, distilled from the teacher (on more
     # pyramid tiles: where the labels are drawn is a distillation setting, as the env count)
     assert changed("perceptive", "terrain-teacher") == {
-        "name", "sensors.depth.enabled", "env.num_envs", "terrain.proportions.pyramid_stairs", "learner.algorithm", "learner.distillation.teacher",
+        "name", "sensors.depth.enabled", "env.num_envs", "terrain.proportions.pyramid_stairs", "learner.algorithm",
+        "learner.distillation.teacher",
         "learner.distillation.teacher_action_iterations", "learner.symmetry_coef", "learner.actor",
         "learner.proprio_history_length", "learner.use_depth", "learner.num_threads"}
     student = load_preset("perceptive")

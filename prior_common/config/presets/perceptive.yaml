@@ -8,7 +8,7 @@ name: perceptive
 env:
   num_envs: 256
 terrain:
-  # twice the teacher's pyramid-stairs tiles (S8): DAgger labels only the states the student reaches, and the
+  # the pyramid-stairs weight doubled (S8; 38 % of the tiles, the teacher's 24 %): DAgger labels only the states the student reaches, and the
   # pyramids' descents were where it fell (S5 1400: 0.76 over 160 level-5 episodes against the teacher's 0.86);
   # 150 iterations from S5 1400 with them: 0.90 (training/perceptive/README.md, stage S8)
   proportions: {pyramid_stairs: 0.4}
