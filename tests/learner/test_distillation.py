@@ -25,6 +25,29 @@ def _student(tmp_path, num_envs=6, **distillation):
                         distillation={"teacher": str(path), "learning_rate": 3e-3, **distillation})
 
 
+def _action_errors_on_one_batch(runner, updates=15, compute_returns=False, check_labels=False):
+    """Collect one rollout, then update on that same batch `updates` times: the action error after each."""
+    collect(runner)
+    alg = runner.alg
+    if compute_returns:
+        alg.compute_returns(runner._obs)
+    storage = alg.storage
+    if check_labels:
+        assert storage.observations["teacher_actions"].abs().sum() > 0
+    keys = ["rewards", "actions", "dones", "values", "returns", "proprio_frames"]
+    keys += ["depth_frames"] if getattr(storage, "depth_frames", None) is not None else []
+    frozen = {k: getattr(storage, k).clone() for k in keys}
+    observations = storage.observations.clone()
+    errors = []
+    for _ in range(updates):
+        for k, v in frozen.items():  # the same batch every time (update() clears the storage)
+            setattr(storage, k, v.clone())
+        storage.observations = observations.clone()
+        storage.step = storage.num_transitions_per_env
+        errors.append(alg.update()["action_error"])
+    return errors
+
+
 def test_the_teacher_reads_the_true_state_and_no_depth():
     runner = small_runner(num_envs=4, depth=False, actor="privileged", proprio_history_length=1)
     teacher = runner.actor
@@ -40,6 +63,26 @@ def test_the_teacher_reads_the_true_state_and_no_depth():
     assert not torch.allclose(teacher(changed), base)  # so is the true velocity
     with pytest.raises(ValueError, match="use_depth"):
         small_runner(num_envs=2, depth=True, actor="privileged", proprio_history_length=1)
+
+
+def test_a_teacher_with_a_proprio_history_reads_every_frame_and_learns_from_an_o_t_teacher(tmp_path):
+    """learner.proprio_history_length 3 on the privileged actor: [o_{t-2}, o_{t-1}, o_t, v_t, m_t, phase], and
+    DAgger from a one-frame teacher on a fixed batch brings it towards the teacher's labels."""
+    path, _ = _teacher_checkpoint(tmp_path)
+    runner = small_runner(num_envs=6, depth=False, actor="privileged", proprio_history_length=3,
+                          algorithm="distillation", distillation={"teacher": str(path), "learning_rate": 3e-3})
+    student = runner.actor
+    assert isinstance(student, TeacherActor) and student.input_dim == 3 * 45 + 3 + 187 + 1
+    assert student.estimator.proprio_history_length == 3
+    inputs = runner.policy.inputs(runner._obs)
+    assert inputs["proprio_history"].shape[-2:] == (3, 45)
+    base = student(inputs).clone()
+    for frame in (0, 2):  # the oldest frame and o_t are both inputs
+        changed = inputs.clone()
+        changed["proprio_history"][..., frame, :] += 0.3
+        assert not torch.allclose(student(changed), base), frame
+    errors = _action_errors_on_one_batch(runner)
+    assert errors[-1] < 0.6 * errors[0], errors
 
 
 def test_a_teacher_loaded_at_another_height_scan_scale_is_the_same_function_and_reads_the_scan_scaled(tmp_path):
@@ -87,19 +130,7 @@ def test_distillation_on_a_fixed_batch_lowers_the_action_error(tmp_path):
     runner = _student(tmp_path)
     alg = runner.alg
     assert isinstance(alg, PriorDistillation) and isinstance(runner.actor, PriorActor)
-    collect(runner)
-    alg.compute_returns(runner._obs)
-    storage = alg.storage
-    frozen = {k: getattr(storage, k).clone() for k in ("rewards", "actions", "dones", "values", "returns",
-                                                      "proprio_frames", "depth_frames")}
-    observations = storage.observations.clone()
-    errors = []
-    for _ in range(15):
-        for k, v in frozen.items():  # the same batch every time (update() clears the storage)
-            setattr(storage, k, v.clone())
-        storage.observations = observations.clone()
-        storage.step = storage.num_transitions_per_env
-        errors.append(alg.update()["action_error"])
+    errors = _action_errors_on_one_batch(runner, compute_returns=True)
     assert errors[-1] < 0.5 * errors[0], errors
 
 
@@ -154,20 +185,7 @@ def test_a_recurrent_blind_teacher_warm_starts_a_privileged_student(tmp_path):
     runner = small_runner(num_envs=6, depth=False, actor="privileged", proprio_history_length=1,
                           algorithm="distillation", distillation={"teacher": str(path), "learning_rate": 3e-3})
     assert isinstance(runner.actor, TeacherActor) and isinstance(runner.alg.teacher, PriorActor)
-    collect(runner)
-    storage = runner.alg.storage
-    labels = storage.observations["teacher_actions"].clone()
-    assert labels.abs().sum() > 0
-    frozen = {k: getattr(storage, k).clone() for k in ("rewards", "actions", "dones", "values", "returns",
-                                                      "proprio_frames")}
-    observations = storage.observations.clone()
-    errors = []
-    for _ in range(15):
-        for k, v in frozen.items():
-            setattr(storage, k, v.clone())
-        storage.observations = observations.clone()
-        storage.step = storage.num_transitions_per_env
-        errors.append(runner.alg.update()["action_error"])
+    errors = _action_errors_on_one_batch(runner, check_labels=True)
     assert errors[-1] < 0.6 * errors[0], errors
 
 

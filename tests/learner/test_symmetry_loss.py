@@ -45,10 +45,11 @@ def _losses(alg, batch, merged: bool):
     return log_prob, terms, mirror
 
 
-@pytest.mark.parametrize("depth, actor", [(True, "estimator"), (False, "estimator"), (False, "privileged")])
-def test_the_one_pass_mirror_loss_gives_the_reference_losses_and_gradients(depth, actor):
+@pytest.mark.parametrize("depth, actor, history", [(True, "estimator", 10), (False, "estimator", 10),
+                                                   (False, "privileged", 1), (False, "privileged", 3)])
+def test_the_one_pass_mirror_loss_gives_the_reference_losses_and_gradients(depth, actor, history):
     """Tolerance: fp32 summation order (1e-5 absolute on losses, 1e-4 relative on the gradient norm)."""
-    extra = {"proprio_history_length": 1} if actor == "privileged" else {}
+    extra = {"proprio_history_length": history}
     runner = small_runner(num_envs=8, depth=depth, symmetry_coef=0.5, symmetry_columns=0.5, actor=actor, **extra)
     batch = _batch(runner)
     alg = runner.alg

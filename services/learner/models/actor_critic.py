@@ -7,7 +7,8 @@ the state estimator, which lives inside the actor, so PPO and the estimator loss
 Critic: [v_t (3), o_t (45), m_t (187), phase (1)] -> MLP -> V (privileged, not recurrent).
 
 Teacher (learner.actor = "privileged", `TeacherActor`): the actor reads what the critic reads,
-[o_t, v_t, m_t, phase] (236) -> MLP -> 12; its "estimator" is the truth (`PrivilegedState`:
+[o_t, v_t, m_t, phase] (236) -> MLP -> 12, or with learner.proprio_history_length H1 > 1 the last H1
+proprio frames in place of o_t (oldest first); its "estimator" is the truth (`PrivilegedState`:
 e_t = [v_t, m_t], no parameters), so rollouts, the update, the viewer's m̂ and the mirror loss run
 through the same code as PRIOR's actor. `build_actor` picks by the config.
 """
@@ -139,9 +140,9 @@ class PrivilegedState(nn.Module):
     height_decoder = None
     depth_history_length = 1
 
-    def __init__(self, dims: ObsDims) -> None:
+    def __init__(self, dims: ObsDims, proprio_history_length: int = 1) -> None:
         super().__init__()
-        self.proprio_history_length = 1
+        self.proprio_history_length = proprio_history_length
         self.height_scan_dim = dims.height_scan
         self.gru_dim = 1
 
@@ -161,7 +162,7 @@ class PrivilegedState(nn.Module):
 
 
 class TeacherActor(PriorActor):
-    """The privileged terrain teacher (module docstring): MLP on [o_t, v_t, m_t, phase]."""
+    """The privileged terrain teacher (module docstring): MLP on [o_{t-H1+1..t}, v_t, m_t, phase]."""
 
     is_recurrent = False
     privileged_keys = (BASE_LIN_VEL, HEIGHT_SCAN)
@@ -169,9 +170,8 @@ class TeacherActor(PriorActor):
     def __init__(self, dims: ObsDims, cfg: LearnerConfig) -> None:
         if cfg.use_depth:
             raise ValueError("learner.actor 'privileged' (the teacher) reads no depth: set learner.use_depth false")
-        if cfg.proprio_history_length != 1:
-            raise ValueError("learner.actor 'privileged' reads o_t only: set learner.proprio_history_length 1")
-        self._privileged_dim = dims.base_lin_vel + dims.height_scan
+        history = cfg.proprio_history_length
+        self._extra_dim = (history - 1) * dims.proprio + dims.base_lin_vel + dims.height_scan
         MLPModel.__init__(self, TensorDict({PROPRIO: torch.zeros(1, dims.proprio), PHASE: torch.zeros(1, dims.phase)},
                                            batch_size=[1]),
                           {"actor": [PROPRIO, PHASE]}, "actor", dims.num_actions, cfg.actor_hidden_dims,
@@ -179,21 +179,21 @@ class TeacherActor(PriorActor):
                           distribution_cfg=gaussian_cfg(cfg))
         self.dims = dims
         self.height_scan_scale = cfg.height_scan_scale
-        self.input_groups = input_groups(  # the latent is [o_t, v_t, m_t, phase]
-            {PROPRIO: dims.proprio, BASE_LIN_VEL: dims.base_lin_vel, HEIGHT_SCAN: dims.height_scan, PHASE: dims.phase},
+        self.input_groups = input_groups(  # the latent is [o_{t-H1+1..t}, v_t, m_t, phase]
+            {PROPRIO: history * dims.proprio, BASE_LIN_VEL: dims.base_lin_vel, HEIGHT_SCAN: dims.height_scan, PHASE: dims.phase},
             [PROPRIO, BASE_LIN_VEL, HEIGHT_SCAN, PHASE])
         self.height_scan_columns = self.input_groups[HEIGHT_SCAN]
-        self.estimator = PrivilegedState(dims)
+        self.estimator = PrivilegedState(dims, history)
         self.detach_estimate = False
         self.estimate = None
         self.hidden_out = None
 
     def _get_latent_dim(self) -> int:
-        return self.obs_dim + self._privileged_dim
+        return self.obs_dim + self._extra_dim  # obs_dim: [o_t, phase]
 
     def get_latent(self, obs: TensorDict, masks: torch.Tensor | None = None, hidden_state: torch.Tensor | None = None,
                    dones: torch.Tensor | None = None) -> torch.Tensor:
-        proprio = obs[PROPRIO_HISTORY][..., -1, :]
+        proprio = obs[PROPRIO_HISTORY].flatten(-2)  # (..., H1, 45) -> (..., H1 * 45), oldest frame first
         self.estimate = torch.cat([obs[BASE_LIN_VEL], obs[HEIGHT_SCAN]], dim=-1)
         self.hidden_out = None if dones is not None else torch.zeros(1, proprio.shape[0], 1, device=proprio.device)
         dtype = obs[PHASE].dtype
