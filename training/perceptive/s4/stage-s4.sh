@@ -4,13 +4,5 @@
 # `perceptive` preset as it is now, DAgger from the shipped `terrain-teacher` (B12: pyramid stairs at 0.4 of the
 # envs, its action noise cut). Resumable: a run folder with a checkpoint, or the committed
 # training/perceptive/s4/latest.pt on a fresh machine, is continued with --resume.
-set -euo pipefail
-cd "$(dirname "$0")/../../.."
-export PYTHONPATH="$PWD"
-run=runs/perceptive-s4
-mkdir -p $run/checkpoints
-if [ ! -f $run/checkpoints/latest.pt ]; then
-  if [ -f training/perceptive/s4/latest.pt ]; then cp training/perceptive/s4/latest.pt $run/checkpoints/latest.pt
-  else cp training/perceptive/s3/latest.pt $run/checkpoints/latest.pt; fi
-fi
-.venv/bin/python -m prior_cli train --preset perceptive --out $run --iterations 3000 --resume >> $run.log 2>&1
+exec "$(dirname "$0")/../../stage.sh" perceptive perceptive-s4 3000 \
+  training/perceptive/s4/latest.pt training/perceptive/s3/latest.pt -- --resume

@@ -3,17 +3,9 @@
 # off) at a third of DAgger's learning rate. At 5e-4 consecutive S5 checkpoints scattered: level-5 inverted stairs
 # 0.50-0.90 a checkpoint, while the weight average of 1400-1525 read 0.65-0.90 with a lower m̂ error (Adam's step
 # noise, as flat-blind's PPO checkpoints); 1.5e-4 trades speed for a student nearer the teacher's actions.
-set -euo pipefail
-cd "$(dirname "$0")/../../.."
-export PYTHONPATH="$PWD"
-run=runs/perceptive-s6
-mkdir -p $run/checkpoints
-start=training/perceptive/s6/latest.pt
-[ -f "$start" ] || start=training/perceptive/s5/latest.pt
-[ -f $run/checkpoints/latest.pt ] || cp "$start" $run/checkpoints/latest.pt
-.venv/bin/python -m prior_cli train --preset perceptive --out $run --iterations 4000 --resume \
+exec "$(dirname "$0")/../../stage.sh" perceptive perceptive-s6 4000 \
+  training/perceptive/s6/latest.pt training/perceptive/s5/latest.pt -- --resume \
   --set learner.max_action_std=0.25 \
   --set rewards.terms.track_lin_vel_xy.params.bearing_weight=1 \
   --set rewards.terms.track_ang_vel_z.params.bearing_weight=1 \
-  --set learner.distillation.learning_rate=1.5e-4 \
-  >> $run.log 2>&1
+  --set learner.distillation.learning_rate=1.5e-4

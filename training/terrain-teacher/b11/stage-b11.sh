@@ -5,14 +5,7 @@
 # pyramid success 0.55, every failure a fall on a 15 cm descent), and it had a fifth of the envs. Now pyramid 0.4,
 # inverted 0.3, boxes 0.15, plane 0.1 (normalised: 42 / 32 / 16 / 11 %, from 24 / 41 / 24 / 12 %); a type whose
 # env count changed draws its envs' levels from the saved ones (TerrainCurriculum.restore_levels).
-set -euo pipefail
-cd "$(dirname "$0")/../../.."
-export PYTHONPATH="$PWD"
-mkdir -p runs/terrain-teacher-b11/checkpoints
-start=training/terrain-teacher/b11/latest.pt
-[ -f "$start" ] || start=training/terrain-teacher/b10/latest.pt
-[ -f runs/terrain-teacher-b11/checkpoints/latest.pt ] || cp "$start" runs/terrain-teacher-b11/checkpoints/latest.pt
-.venv/bin/python -m prior_cli train --preset terrain-teacher --out runs/terrain-teacher-b11 --iterations 20000 --resume \
+exec "$(dirname "$0")/../../stage.sh" terrain-teacher terrain-teacher-b11 20000 \
+  training/terrain-teacher/b11/latest.pt training/terrain-teacher/b10/latest.pt -- --resume \
   --set terrain.proportions.pyramid_stairs=0.4 --set terrain.proportions.inverted_stairs=0.3 \
-  --set terrain.proportions.boxes=0.15 \
-  >> runs/terrain-teacher-b11.log 2>&1
+  --set terrain.proportions.boxes=0.15

@@ -7,14 +7,6 @@
 # point under it drops by the riser (base height 0.70 -> 0.85 in one step) and (h - 0.64)^2 at weight -10 asks for a
 # 20 cm crouch with the feet still on the step above. B11 (pyramid stairs 0.4 of the envs) and B12 (its action noise
 # cut) are not continued: both fell back on the level-5 stairs (B12's 14875: pyramid 0.30, inverted 0.47).
-set -euo pipefail
-cd "$(dirname "$0")/../../.."
-export PYTHONPATH="$PWD"
-run=runs/terrain-teacher-b13
-mkdir -p $run/checkpoints
-start=training/terrain-teacher/b13/latest.pt
-[ -f "$start" ] || start=training/terrain-teacher/b10/latest.pt
-[ -f $run/checkpoints/latest.pt ] || cp "$start" $run/checkpoints/latest.pt
-.venv/bin/python -m prior_cli train --preset terrain-teacher --out $run --iterations 20000 --resume \
-  --set rewards.terms.base_height.params.scan_weight=1 \
-  >> $run.log 2>&1
+exec "$(dirname "$0")/../../stage.sh" terrain-teacher terrain-teacher-b13 20000 \
+  training/terrain-teacher/b13/latest.pt training/terrain-teacher/b10/latest.pt -- --resume \
+  --set rewards.terms.base_height.params.scan_weight=1

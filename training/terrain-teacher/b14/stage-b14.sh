@@ -5,14 +5,6 @@
 # in 625 iterations inverted stairs went to 1.0 at level 5 and pyramid stairs to 0.07 (falls 0.63; training level
 # 4.2 -> 3.1) — the window's mean drops as the base nears a descent (it sees the steps below), so the term asks for
 # a crouch with the feet still on the platform: the point's bias spread over the approach, not removed.
-set -euo pipefail
-cd "$(dirname "$0")/../../.."
-export PYTHONPATH="$PWD"
-run=runs/terrain-teacher-b14
-mkdir -p $run/checkpoints
-start=training/terrain-teacher/b14/latest.pt
-[ -f "$start" ] || start=training/terrain-teacher/b10/latest.pt
-[ -f $run/checkpoints/latest.pt ] || cp "$start" $run/checkpoints/latest.pt
-.venv/bin/python -m prior_cli train --preset terrain-teacher --out $run --iterations 20000 --resume \
-  --set rewards.terms.base_height.weight=0 \
-  >> $run.log 2>&1
+exec "$(dirname "$0")/../../stage.sh" terrain-teacher terrain-teacher-b14 20000 \
+  training/terrain-teacher/b14/latest.pt training/terrain-teacher/b10/latest.pt -- --resume \
+  --set rewards.terms.base_height.weight=0

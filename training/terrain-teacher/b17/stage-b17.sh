@@ -5,15 +5,7 @@
 # failed robots circled in the pit at the commanded speed under the evaluation's fixed yaw-rate 0 command. The
 # unsteered fifth of the training commands still paid that in the base frame; with all steered, a command of
 # yaw rate 0 means "on heading": straight ahead.
-set -euo pipefail
-cd "$(dirname "$0")/../../.."
-export PYTHONPATH="$PWD"
-run=runs/terrain-teacher-b17
-mkdir -p $run/checkpoints
-start=training/terrain-teacher/b17/latest.pt
-[ -f "$start" ] || start=training/terrain-teacher/b16/model_014500.pt
-[ -f $run/checkpoints/latest.pt ] || cp "$start" $run/checkpoints/latest.pt
-.venv/bin/python -m prior_cli train --preset terrain-teacher --out $run --iterations 20000 --resume \
+exec "$(dirname "$0")/../../stage.sh" terrain-teacher terrain-teacher-b17 20000 \
+  training/terrain-teacher/b17/latest.pt training/terrain-teacher/b16/model_014500.pt -- --resume \
   --set learner.max_action_std=0.25 --set commands.heading_fraction=1.0 \
-  --set rewards.terms.track_lin_vel_xy.params.heading_weight=1 --set rewards.terms.track_ang_vel_z.params.heading_weight=1 \
-  >> $run.log 2>&1
+  --set rewards.terms.track_lin_vel_xy.params.heading_weight=1 --set rewards.terms.track_ang_vel_z.params.heading_weight=1

@@ -4,16 +4,8 @@
 # B16 ended the pyramid stalls (walking along the steps) but from 14600 on its inverted stairs fell to 0.33-0.43 at
 # level 5 and their training level 6.8 -> 4.6; B17 (heading_fraction 1) stood in the pit. In the full heading frame
 # a robot climbs at the heading's angle to the risers; half way, facing them square costs a third of the term.
-set -euo pipefail
-cd "$(dirname "$0")/../../.."
-export PYTHONPATH="$PWD"
-run=runs/terrain-teacher-b18
-mkdir -p $run/checkpoints
-start=training/terrain-teacher/b18/latest.pt
-[ -f "$start" ] || start=training/terrain-teacher/b16/model_014500.pt
-[ -f $run/checkpoints/latest.pt ] || cp "$start" $run/checkpoints/latest.pt
-.venv/bin/python -m prior_cli train --preset terrain-teacher --out $run --iterations 20000 --resume \
+exec "$(dirname "$0")/../../stage.sh" terrain-teacher terrain-teacher-b18 20000 \
+  training/terrain-teacher/b18/latest.pt training/terrain-teacher/b16/model_014500.pt -- --resume \
   --set learner.max_action_std=0.25 \
   --set rewards.terms.track_lin_vel_xy.params.heading_weight=0.5 \
-  --set rewards.terms.track_ang_vel_z.params.heading_weight=0.5 \
-  >> $run.log 2>&1
+  --set rewards.terms.track_ang_vel_z.params.heading_weight=0.5

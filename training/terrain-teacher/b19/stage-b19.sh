@@ -5,16 +5,8 @@
 # the steps) ended, but the robots then had to climb out of the pits at the heading's angle to the risers, and
 # inverted stairs fell to 0.3-0.5 at level 5 (circling or standing in the pit). Away-from-the-start lets a robot
 # meet the risers square and still pays nothing for walking along them or in circles.
-set -euo pipefail
-cd "$(dirname "$0")/../../.."
-export PYTHONPATH="$PWD"
-run=runs/terrain-teacher-b19
-mkdir -p $run/checkpoints
-start=training/terrain-teacher/b19/latest.pt
-[ -f "$start" ] || start=training/terrain-teacher/b15/latest.pt
-[ -f $run/checkpoints/latest.pt ] || cp "$start" $run/checkpoints/latest.pt
-.venv/bin/python -m prior_cli train --preset terrain-teacher --out $run --iterations 20000 --resume \
+exec "$(dirname "$0")/../../stage.sh" terrain-teacher terrain-teacher-b19 20000 \
+  training/terrain-teacher/b19/latest.pt training/terrain-teacher/b15/latest.pt -- --resume \
   --set learner.max_action_std=0.25 \
   --set rewards.terms.track_lin_vel_xy.params.bearing_weight=1 \
-  --set rewards.terms.track_ang_vel_z.params.bearing_weight=1 \
-  >> $run.log 2>&1
+  --set rewards.terms.track_ang_vel_z.params.bearing_weight=1

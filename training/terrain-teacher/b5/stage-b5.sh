@@ -6,13 +6,8 @@
 #   1426-     issue 18's cheaper update: 3 epochs x 2 mini-batches, precision auto (bf16 on AVX512-BF16)
 #   1801-     forward commands only (725c679)
 # Levels restart uniform in [0, 2] at every resumption.
-set -euo pipefail
-cd "$(dirname "$0")/../../.."
-export PYTHONPATH="$PWD"
-mkdir -p runs/terrain-teacher-b5/checkpoints
-[ -f runs/terrain-teacher-b5/checkpoints/latest.pt ] || cp training/terrain-teacher/b4/latest.pt runs/terrain-teacher-b5/checkpoints/latest.pt
-.venv/bin/python -m prior_cli train --preset terrain-teacher --out runs/terrain-teacher-b5 --iterations 6000 --resume \
+exec "$(dirname "$0")/../../stage.sh" terrain-teacher terrain-teacher-b5 6000 \
+  training/terrain-teacher/b4/latest.pt -- --resume \
   --set learner.learning_rate=0.0001 --set learner.entropy_coef=0.002 --set learner.desired_kl=0.01 \
   --set learner.precision=auto --set learner.num_learning_epochs=3 --set learner.num_mini_batches=2 \
-  --set terrain.max_init_level=2 \
-  >> runs/terrain-teacher-b5.log 2>&1
+  --set terrain.max_init_level=2

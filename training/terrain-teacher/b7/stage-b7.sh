@@ -6,15 +6,8 @@
 # Stopped at 3100 and resumed with foot_edge -0.5 (from -2): still circling at 3019, and climbing paid ~10 of edge penalty.
 # Stopped at 3400 and resumed with terrain.stairs_platform 1.6 (from 3 m): at 3325 10 of 12 still circled the platform.
 # Resumed 2026-12-21 23:42 UTC from 5250 (a fresh machine: the committed latest.pt) at fb64d7d, stopped at 5575 (mean level 3.67).
-set -euo pipefail
-cd "$(dirname "$0")/../../.."
-export PYTHONPATH="$PWD"
-mkdir -p runs/terrain-teacher-b7/checkpoints
 # a fresh machine continues from the committed checkpoint (b7/latest.pt); B7 itself started from B6's
-start=training/terrain-teacher/b7/latest.pt
-[ -f "$start" ] || start=training/terrain-teacher/b6/latest.pt
-[ -f runs/terrain-teacher-b7/checkpoints/latest.pt ] || cp "$start" runs/terrain-teacher-b7/checkpoints/latest.pt
-.venv/bin/python -m prior_cli train --preset terrain-teacher --out runs/terrain-teacher-b7 --iterations 8000 --resume \
+exec "$(dirname "$0")/../../stage.sh" terrain-teacher terrain-teacher-b7 8000 \
+  training/terrain-teacher/b7/latest.pt training/terrain-teacher/b6/latest.pt -- --resume \
   --set learner.learning_rate=0.0001 --set learner.entropy_coef=0.005 --set learner.desired_kl=0.01 \
-  --set learner.precision=auto --set learner.num_learning_epochs=3 --set learner.num_mini_batches=2 \
-  >> runs/terrain-teacher-b7.log 2>&1
+  --set learner.precision=auto --set learner.num_learning_epochs=3 --set learner.num_mini_batches=2

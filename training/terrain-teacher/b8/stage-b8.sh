@@ -4,15 +4,8 @@
 # pyramid tiles: it stood 0.2-0.3 m short of the first drop for the whole 20 s on every level-2 and level-4 pyramid
 # (0 falls) and on 3 of 6 level-0 ones, earning the yaw term in full (standing paid ~2.7 of walking's ~4.5 per step).
 # The weights are --set here, not yet in the preset, so that the shipped teacher (B7 4900) still matches its preset.
-set -euo pipefail
-cd "$(dirname "$0")/../../.."
-export PYTHONPATH="$PWD"
-mkdir -p runs/terrain-teacher-b8/checkpoints
-start=training/terrain-teacher/b8/latest.pt
-[ -f "$start" ] || start=training/terrain-teacher/b7/latest.pt
-[ -f runs/terrain-teacher-b8/checkpoints/latest.pt ] || cp "$start" runs/terrain-teacher-b8/checkpoints/latest.pt
-.venv/bin/python -m prior_cli train --preset terrain-teacher --out runs/terrain-teacher-b8 --iterations 20000 --resume \
+exec "$(dirname "$0")/../../stage.sh" terrain-teacher terrain-teacher-b8 20000 \
+  training/terrain-teacher/b8/latest.pt training/terrain-teacher/b7/latest.pt -- --resume \
   --set learner.learning_rate=0.0001 --set learner.entropy_coef=0.005 --set learner.desired_kl=0.01 \
   --set learner.precision=auto --set learner.num_learning_epochs=3 --set learner.num_mini_batches=2 \
-  --set rewards.terms.track_lin_vel_xy.weight=3.0 --set rewards.terms.track_ang_vel_z.weight=1.5 \
-  >> runs/terrain-teacher-b8.log 2>&1
+  --set rewards.terms.track_lin_vel_xy.weight=3.0 --set rewards.terms.track_ang_vel_z.weight=1.5

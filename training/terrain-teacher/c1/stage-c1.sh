@@ -6,15 +6,8 @@
 # one-frame teacher lacks, and the teacher's falls come from the training's perturbations (noise and randomised
 # physics) together, which a history can filter and a single frame cannot. From scratch; the teacher acts for the
 # first 10 iterations.
-set -euo pipefail
-cd "$(dirname "$0")/../../.."
-export PYTHONPATH="$PWD"
-run=runs/terrain-teacher-c1
-mkdir -p $run/checkpoints
-[ -f $run/checkpoints/latest.pt ] || [ ! -f training/terrain-teacher/c1/latest.pt ] || \
-  cp training/terrain-teacher/c1/latest.pt $run/checkpoints/latest.pt
-.venv/bin/python -m prior_cli train --preset terrain-teacher --out $run --iterations 3000 --resume \
+exec "$(dirname "$0")/../../stage.sh" --fresh-ok terrain-teacher terrain-teacher-c1 3000 \
+  training/terrain-teacher/c1/latest.pt -- --resume \
   --set learner.algorithm=distillation --set learner.distillation.teacher=terrain-teacher \
   --set learner.distillation.teacher_action_iterations=10 --set learner.symmetry_coef=0.0 \
-  --set learner.proprio_history_length=10 --set terrain.proportions.pyramid_stairs=0.4 \
-  >> $run.log 2>&1
+  --set learner.proprio_history_length=10 --set terrain.proportions.pyramid_stairs=0.4
