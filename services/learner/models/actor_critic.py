@@ -180,7 +180,8 @@ class TeacherActor(PriorActor):
         self.dims = dims
         self.height_scan_scale = cfg.height_scan_scale
         self.input_groups = input_groups(  # the latent is [o_{t-H1+1..t}, v_t, m_t, phase]
-            {PROPRIO: history * dims.proprio, BASE_LIN_VEL: dims.base_lin_vel, HEIGHT_SCAN: dims.height_scan, PHASE: dims.phase},
+            {PROPRIO: history * dims.proprio, BASE_LIN_VEL: dims.base_lin_vel, HEIGHT_SCAN: dims.height_scan,
+             PHASE: dims.phase},
             [PROPRIO, BASE_LIN_VEL, HEIGHT_SCAN, PHASE])
         self.height_scan_columns = self.input_groups[HEIGHT_SCAN]
         self.estimator = PrivilegedState(dims, history)
