@@ -4,14 +4,16 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 ARGS ?=
+TORCH_INDEX_URL ?=
 
 .PHONY: venv up test bench clean
 
 $(BIN)/prior: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	# torch first, pinned: the CPU wheel (an unpinned torch would pull a multi-GB CUDA build)
-	$(BIN)/pip install --quiet torch==2.13.0
+	# torch first, pinned (an unpinned torch may pull a multi-GB CUDA build); where the index serves
+	# CUDA wheels, TORCH_INDEX_URL=https://download.pytorch.org/whl/cpu picks the CPU build
+	$(BIN)/pip install --quiet torch==2.13.0 $(if $(TORCH_INDEX_URL),--extra-index-url $(TORCH_INDEX_URL))
 	$(BIN)/pip install --quiet -e '.[learner,viewer,test]'
 	touch $(BIN)/prior
 
