@@ -206,6 +206,22 @@ def _direction_weights(params: dict) -> None:
             raise ValueError(f"{key} must be in [0, 1], got {params[key]}")
 
 
+_DIRECTION = ("heading_weight", "bearing_weight")
+# The params each term reads (prior_common/env/rewards.py; the env reads scan_weight, lookahead and the direction
+# weights too): any other name is a misspelling, refused when the config is loaded rather than silently ignored.
+TERM_PARAMS: dict[str, tuple[str, ...]] = {
+    "track_lin_vel_xy": ("sigma", *_DIRECTION),
+    "track_ang_vel_z": ("sigma", "lin_gate_sigma", *_DIRECTION),
+    "base_height": ("target", "scan_weight"),
+    "joint_deviation": ("joints",),
+    "feet_distance": ("min",),
+    "feet_air_time": ("threshold", "max"),
+    "swing_height": ("target", "lookahead"),
+    "stumble": ("ratio",),
+    "foot_edge": ("margin",),
+    **{name: ("lambda",) for name in ("gait_pos", "gait_vel", "gait_delta", "gait_ankle", "gait_contact")},
+}
+
 # Checks of a term's params, run when the config is loaded (a bad name fails there, not at the first step).
 PARAM_CHECKS = {
     "joint_deviation": lambda p: C.leg_joint_indices(p.get("joints", ())),
@@ -246,6 +262,11 @@ class RewardsConfig(Strict):
         if unknown:
             raise ValueError(f"rewards.terms: unknown term(s) {unknown}; known: {sorted(known)}")
         for name, term in value.items():
+            accepted = TERM_PARAMS.get(name, ())
+            unknown_params = sorted(set(term.params) - set(accepted))
+            if unknown_params:
+                raise ValueError(f"rewards.terms.{name}.params: unknown {unknown_params}; "
+                                 f"{name} takes {sorted(accepted) if accepted else 'no params'}")
             if name in PARAM_CHECKS:
                 try:
                     PARAM_CHECKS[name](term.params)

@@ -336,6 +336,41 @@ def test_joint_deviation_names_an_unknown_joint_when_the_config_loads():
                                                                              "params": {"joints": ["hip_wobble"]}}}}})
 
 
+class _ReadParams(dict):
+    """Params that record every name a term reads; each at its default but the ones given (to switch on what
+    reads more)."""
+
+    def __init__(self, **given):
+        super().__init__()
+        self.given, self.read = given, set()
+
+    def get(self, key, default=None):
+        self.read.add(key)
+        return self.given.get(key, default)
+
+
+def test_every_param_a_term_reads_is_the_one_the_config_accepts():
+    """TERM_PARAMS (what the config lets through) is exactly what each reward function reads."""
+    from prior_common.config.schema import TERM_PARAMS
+
+    s = state(foot_height_ahead=np.zeros((2, 2)), base_height_scan=np.full(2, 0.64),
+              heading_error=np.zeros(2), bearing_error=np.zeros(2))
+    for name, fn in REWARD_FUNCTIONS.items():
+        params = _ReadParams(lin_gate_sigma=0.25, lookahead=0.1, scan_weight=0.5)
+        fn(s, params)
+        assert params.read == set(TERM_PARAMS.get(name, ())), name
+
+
+def test_a_misspelt_param_is_refused_when_the_config_loads():
+    from prior_common.config import load_preset
+
+    with pytest.raises(ValueError, match=r"rewards.terms.base_height.params: unknown \['tagret'\]; "
+                                         r"base_height takes \['scan_weight', 'target'\]"):
+        load_preset("flat-blind", {"rewards": {"terms": {"base_height": {"params": {"tagret": 0.6}}}}})
+    with pytest.raises(ValueError, match="orientation takes no params"):
+        load_preset("flat-blind", {"rewards": {"terms": {"orientation": {"params": {"sigma": 0.5}}}}})
+
+
 def test_every_registered_term_is_tested():
     assert set(REWARD_FUNCTIONS) == TESTED
 
