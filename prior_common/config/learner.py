@@ -9,35 +9,48 @@ No torch here: prior_common is shared with processes that never import torch.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+Size = Annotated[int, Field(gt=0)]  # a layer width, a channel count, a kernel or a stride
 
 
 class EstimatorConfig(BaseModel):
     """Sizes and loss weighting of the state estimator (o^{H1}, d^{H2} -> GRU -> e_t)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
-    proprio_encoder_hidden_dims: list[int] = Field(
+    proprio_encoder_hidden_dims: list[Size] = Field(
         default=[256], description="hidden layers of the MLP that encodes the flattened H1 x 45 proprio history")
-    proprio_feature_dim: int = Field(default=128, description="output size of the proprio MLP encoder")
-    depth_channels: list[int] = Field(default=[16, 32, 32], description="CNN output channels per conv layer")
-    depth_kernel_sizes: list[int] = Field(default=[5, 3, 3], description="CNN kernel size per conv layer")
-    depth_strides: list[int] = Field(default=[2, 2, 2], description="CNN stride per conv layer")
-    depth_feature_dim: int = Field(default=128, description="output size of the depth CNN encoder")
-    gru_dim: int = Field(default=256, description="hidden size of the single GRU layer (ONNX h_in / h_out)")
-    latent_dim: int = Field(default=32, description="size of z_t in e_t = [v_hat (3), z, h]")
-    height_latent_dim: int = Field(default=128, description="size of h_t, the height-map latent decoded into m_hat")
-    height_decoder_hidden_dims: list[int] = Field(default=[256, 256], description="MLP(h_t) -> m_hat hidden layers")
-    next_proprio_decoder_hidden_dims: list[int] = Field(
+    proprio_feature_dim: int = Field(default=128, gt=0, description="output size of the proprio MLP encoder")
+    depth_channels: list[Size] = Field(default=[16, 32, 32], min_length=1, description="CNN channels per conv layer")
+    depth_kernel_sizes: list[Size] = Field(default=[5, 3, 3], min_length=1, description="CNN kernel size per layer")
+    depth_strides: list[Size] = Field(default=[2, 2, 2], min_length=1, description="CNN stride per conv layer")
+    depth_feature_dim: int = Field(default=128, gt=0, description="output size of the depth CNN encoder")
+    gru_dim: int = Field(default=256, gt=0, description="hidden size of the single GRU layer (ONNX h_in / h_out)")
+    latent_dim: int = Field(default=32, gt=0, description="size of z_t in e_t = [v_hat (3), z, h]")
+    height_latent_dim: int = Field(default=128, gt=0, description="size of h_t, the height-map latent (decoded: m_hat)")
+    height_decoder_hidden_dims: list[Size] = Field(default=[256, 256], description="MLP(h_t) -> m_hat hidden layers")
+    next_proprio_decoder_hidden_dims: list[Size] = Field(
         default=[256, 128], description="MLP(e_t) -> o_hat_{t+1} hidden layers")
     loss_coef: float = Field(
-        default=1.0, description="weight of L = MSE(v) + MSE(o_{t+1}) + MSE(m) added to the PPO loss (one optimiser)")
+        default=1.0, ge=0,
+        description="weight of L = MSE(v) + MSE(o_{t+1}) + MSE(m) added to the PPO loss (one optimiser)")
     policy_gradient: bool = Field(
         default=True, description="let PPO gradients flow through e_t into the estimator (single-stage, end to end); "
         "False detaches e_t at the actor input so only L trains the estimator")
-    max_grad_norm: float = Field(default=1.0, description="gradient-norm clip applied to the estimator's parameters")
+    max_grad_norm: float = Field(default=1.0, gt=0,
+                                 description="gradient-norm clip applied to the estimator's parameters")
+
+    @model_validator(mode="after")
+    def _one_entry_per_conv_layer(self):
+        lengths = {len(self.depth_channels), len(self.depth_kernel_sizes), len(self.depth_strides)}
+        if len(lengths) > 1:
+            raise ValueError(f"learner.estimator: depth_channels {self.depth_channels}, depth_kernel_sizes "
+                             f"{self.depth_kernel_sizes} and depth_strides {self.depth_strides} need one entry per "
+                             "conv layer each")
+        return self
 
 
 class DistillationConfig(BaseModel):
@@ -45,7 +58,7 @@ class DistillationConfig(BaseModel):
     labels the states it visits with its mean action, loss = MSE(student mean, teacher mean) + the
     estimator's terms (so e_t keeps its meaning: v̂, m̂, ô_{t+1})."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     teacher: str | None = Field(
         default=None, description="the teacher: a checkpoint file, run folder or shipped policy name of a "
@@ -66,7 +79,7 @@ class DistillationConfig(BaseModel):
 class LearnerConfig(BaseModel):
     """PPO on rsl-rl with the PRIOR state estimator and an asymmetric actor-critic."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     algorithm: Literal["ppo", "distillation"] = Field(
         default="ppo", description="ppo: PRIOR's single-stage PPO + estimator; distillation: DAgger of this actor from "
@@ -82,10 +95,10 @@ class LearnerConfig(BaseModel):
     desired_kl: float = Field(default=0.01, gt=0, description="target KL of the adaptive schedule")
     clip_param: float = Field(default=0.2, gt=0, description="PPO ratio clip (also the value clip)")
     entropy_coef: float = Field(default=0.008, ge=0, description="entropy bonus weight")
-    gamma: float = Field(default=0.99, description="discount")
-    lam: float = Field(default=0.95, description="GAE lambda")
+    gamma: float = Field(default=0.99, gt=0, le=1, description="discount")
+    lam: float = Field(default=0.95, ge=0, le=1, description="GAE lambda")
     max_grad_norm: float = Field(default=1.0, gt=0, description="gradient-norm clip for actor and critic")
-    value_loss_coef: float = Field(default=1.0, description="value loss weight")
+    value_loss_coef: float = Field(default=1.0, ge=0, description="value loss weight")
     use_clipped_value_loss: bool = Field(default=True, description="PPO2-style clipped value loss")
     symmetry_coef: float = Field(
         default=0.0, ge=0, description="weight of the mirror loss: MSE between the action mean of the mirrored "
@@ -104,8 +117,8 @@ class LearnerConfig(BaseModel):
         default="estimator", description="estimator: PRIOR's policy, the actor on [o_t, e_t, phase] with the GRU "
         "state estimator on the H1/H2 histories; privileged: the terrain teacher, an MLP on [o_t, v_t, m_t, phase] "
         "(true base velocity and height scan; no estimator, no depth), the policy the student is distilled from")
-    actor_hidden_dims: list[int] = Field(default=[512, 256, 128], description="actor MLP on [o_t, e_t, phase] (209-D)")
-    critic_hidden_dims: list[int] = Field(default=[512, 256, 128], description="critic MLP on [v_t, o_t, m_t, phase]")
+    actor_hidden_dims: list[Size] = Field(default=[512, 256, 128], min_length=1, description="actor MLP on [o_t, e_t, phase] (209-D)")
+    critic_hidden_dims: list[Size] = Field(default=[512, 256, 128], min_length=1, description="critic MLP on [v_t, o_t, m_t, phase]")
     activation: str = Field(default="elu", description="activation of all MLPs and the CNN")
     init_noise_std: float = Field(default=1.0, gt=0, description="initial std of the Gaussian policy (learnable)")
     max_action_std: float | None = Field(

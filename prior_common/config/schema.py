@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import math
 
+from typing import Annotated
+
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from prior_common.config.learner import LearnerConfig
@@ -14,7 +16,7 @@ from prior_common.terrain.config import TerrainConfig
 
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, allow_inf_nan=False)
 
 
 Range = tuple[float, float]
@@ -30,9 +32,10 @@ def _check_range(value: Range, name: str) -> Range:
 class RobotConfig(Strict):
     kp: float = Field(C.KP_DEFAULT, gt=0, description="Default PD stiffness (N·m/rad).")
     kd: float = Field(C.KD_DEFAULT, ge=0, description="Default PD damping (N·m·s/rad).")
-    kp_overrides: dict[str, float] = Field(default_factory=lambda: dict(C.KP_OVERRIDES),
-                                           description="Per-joint Kp (see robot/constants.py for why).")
-    kd_overrides: dict[str, float] = Field(default_factory=lambda: dict(C.KD_OVERRIDES), description="Per-joint Kd.")
+    kp_overrides: dict[str, Annotated[float, Field(gt=0)]] = Field(
+        default_factory=lambda: dict(C.KP_OVERRIDES), description="Per-joint Kp (see robot/constants.py for why).")
+    kd_overrides: dict[str, Annotated[float, Field(ge=0)]] = Field(
+        default_factory=lambda: dict(C.KD_OVERRIDES), description="Per-joint Kd.")
     action_scale: float = Field(0.25, gt=0, description="θ_target = θ_default + action_scale · a (rad).")
     clip_actions: float = Field(10.0, gt=0, description="Actions are clipped to ±this before scaling.")
 
@@ -58,6 +61,8 @@ class DepthConfig(Strict):
     noise_std: float = Field(0.02, ge=0, description="Per-pixel Gaussian noise σ (m).")
     hole_prob: float = Field(0.03, ge=0, le=1, description="Probability a pixel reads as a hole (far).")
 
+    _bias = field_validator("bias")(lambda v: _check_range(v, "sensors.depth.bias"))
+
     @model_validator(mode="after")
     def _crop_fits(self):
         (fr, fc), (cr, cc) = self.full_resolution, self.crop
@@ -68,10 +73,22 @@ class DepthConfig(Strict):
         return self
 
 
+MAX_HEIGHT_SCAN_POINTS = 4096  # 22× the paper's 17 × 11; a finer grid is a typo, not a sensor
+
+
 class HeightScanConfig(Strict):
-    size: tuple[float, float] = Field((1.6, 1.0), description="(length along heading, width) of the grid (m).")
+    size: tuple[Annotated[float, Field(ge=0)], Annotated[float, Field(ge=0)]] = Field(
+        (1.6, 1.0), description="(length along heading, width) of the grid (m).")
     resolution: float = Field(0.1, gt=0, description="Grid spacing (m).")
     offset: float = Field(0.5, description="Value is clip(base_z − offset − h, −1, 1).")
+
+    @model_validator(mode="after")
+    def _a_grid(self):
+        rows, cols = self.shape
+        if rows * cols > MAX_HEIGHT_SCAN_POINTS:
+            raise ValueError(f"sensors.height_scan: size {self.size} at resolution {self.resolution} is "
+                             f"{rows} × {cols} points, over {MAX_HEIGHT_SCAN_POINTS}")
+        return self
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -79,12 +96,14 @@ class HeightScanConfig(Strict):
 
 
 class NoiseConfig(Strict):
+    """Uniform observation noise U(±x) per channel (before the observation scales)."""
+
     enabled: bool = True
-    ang_vel: float = 0.2
-    gravity: float = 0.05
-    joint_pos: float = 0.01
-    joint_vel: float = 1.5
-    height_scan: float = 0.0
+    ang_vel: float = Field(0.2, ge=0)
+    gravity: float = Field(0.05, ge=0)
+    joint_pos: float = Field(0.01, ge=0)
+    joint_vel: float = Field(1.5, ge=0)
+    height_scan: float = Field(0.0, ge=0)
 
 
 class SensorsConfig(Strict):
@@ -109,6 +128,19 @@ class CommandConfig(Strict):
 
     _ranges = field_validator("lin_vel_x", "lin_vel_y", "ang_vel_z")(lambda v, info: _check_range(v, info.field_name))
 
+    @model_validator(mode="after")
+    def _some_walking(self):
+        fastest = math.hypot(max(map(abs, self.lin_vel_x)), max(map(abs, self.lin_vel_y)))
+        if fastest > 0 and self.min_speed >= fastest:
+            raise ValueError(f"commands.min_speed {self.min_speed} is at least the fastest command the ranges allow "
+                             f"({fastest:.3f} m/s): every walking command would be set to zero (lower it, or set the planar "
+                             "ranges to 0 to command turning in place)")
+        return self
+
+
+POSITIVE_FACTORS = ("link_mass", "friction", "kp_factor", "init_joint_scale")  # randomisation ranges that stay > 0
+NON_NEGATIVE_RANGES = ("kd_factor", "armature")
+
 
 class RandomizationConfig(Strict):
     enabled: bool = True
@@ -124,20 +156,30 @@ class RandomizationConfig(Strict):
     init_lin_vel: Range = Field((-0.5, 0.5), description="Initial base linear velocity (m/s).")
     init_ang_vel: Range = Field((-0.5, 0.5), description="Initial base angular velocity (rad/s).")
     init_joint_scale: Range = Field((0.5, 1.5), description="Initial joint positions = default × U(range).")
-    push_interval_s: float = Field(0.0, ge=0, description="Random pushes every this many seconds (0: off).")
-    push_vel: float = Field(0.5, ge=0, description="Push: base velocity kick (m/s).")
+    push_interval_s: float = Field(0.0, ge=0, description="Push every env every this many seconds of its episode "
+                                   "(0: off): its base's planar velocity set to U(±push_vel) per axis (legged_gym).")
+    push_vel: float = Field(0.5, ge=0, description="Push: the largest planar base velocity it sets (m/s).")
 
     @field_validator("payload", "link_mass", "com_shift", "friction", "kp_factor", "kd_factor", "armature",
                      "init_xy", "init_yaw", "init_lin_vel", "init_ang_vel", "init_joint_scale")
     @classmethod
     def _ranges(cls, v, info):
-        return _check_range(v, f"randomization.{info.field_name}")
+        v = _check_range(v, f"randomization.{info.field_name}")
+        if info.field_name in POSITIVE_FACTORS and not v[0] > 0:
+            raise ValueError(f"randomization.{info.field_name} must stay > 0 (it scales a physical quantity), got {v}")
+        if info.field_name in NON_NEGATIVE_RANGES and not v[0] >= 0:
+            raise ValueError(f"randomization.{info.field_name} must stay >= 0, got {v}")
+        return v
+
 
 
 # Params whose value here means "off" (the term as without them): dropped when a config is built, so a config
 # that sets one to it is the config that never named it (a shipped policy's record, from before the param, stays
 # equal to a preset that pins it off).
 NEUTRAL_PARAMS = {"heading_weight": 0.0, "bearing_weight": 0.0}
+
+
+LIST_PARAMS = ("joints",)  # the one param that is a list of names; every other is a number
 
 
 class RewardTerm(Strict):
@@ -147,6 +189,11 @@ class RewardTerm(Strict):
     @field_validator("params")
     @classmethod
     def _drop_neutral(cls, v: dict) -> dict:
+        for k, x in v.items():
+            if isinstance(x, list) != (k in LIST_PARAMS):
+                raise ValueError(f"{k} must be {'a list of names' if k in LIST_PARAMS else 'a number'}, got {x!r}")
+            if not isinstance(x, list) and not math.isfinite(x):
+                raise ValueError(f"{k} must be finite, got {x}")
         return {k: x for k, x in v.items() if not (k in NEUTRAL_PARAMS and x == NEUTRAL_PARAMS[k])}
 
 
@@ -195,15 +242,23 @@ def _non_negative(params: dict, key: str) -> None:
         raise ValueError(f"{key} must be >= 0, got {params[key]}")
 
 
+def _positive(params: dict, key: str) -> None:
+    if key in params and not float(params[key]) > 0:  # type: ignore[arg-type]
+        raise ValueError(f"{key} must be > 0, got {params[key]}")
+
+
 def _positive_lambda(params: dict) -> None:
-    if "lambda" in params and not float(params["lambda"]) > 0:  # type: ignore[arg-type]
-        raise ValueError(f"lambda must be > 0, got {params['lambda']}")
+    _positive(params, "lambda")
+
+
+def _fraction(params: dict, key: str) -> None:
+    if key in params and not 0 <= float(params[key]) <= 1:  # type: ignore[arg-type]
+        raise ValueError(f"{key} must be in [0, 1], got {params[key]}")
 
 
 def _direction_weights(params: dict) -> None:
     for key in ("heading_weight", "bearing_weight"):
-        if key in params and not 0 <= float(params[key]) <= 1:  # type: ignore[arg-type]
-            raise ValueError(f"{key} must be in [0, 1], got {params[key]}")
+        _fraction(params, key)
 
 
 _DIRECTION = ("heading_weight", "bearing_weight")
@@ -227,8 +282,13 @@ PARAM_CHECKS = {
     "joint_deviation": lambda p: C.leg_joint_indices(p.get("joints", ())),
     **{name: _positive_lambda for name in ("gait_pos", "gait_vel", "gait_delta", "gait_ankle", "gait_contact")},
     "swing_height": lambda p: _non_negative(p, "lookahead"),
-    "track_lin_vel_xy": _direction_weights,
-    "track_ang_vel_z": lambda p: (_non_negative(p, "lin_gate_sigma"), _direction_weights(p)),
+    "track_lin_vel_xy": lambda p: (_positive(p, "sigma"), _direction_weights(p)),
+    "track_ang_vel_z": lambda p: (_positive(p, "sigma"), _non_negative(p, "lin_gate_sigma"), _direction_weights(p)),
+    "base_height": lambda p: _fraction(p, "scan_weight"),
+    "feet_distance": lambda p: _non_negative(p, "min"),
+    "feet_air_time": lambda p: (_non_negative(p, "threshold"), _non_negative(p, "max")),
+    "stumble": lambda p: _non_negative(p, "ratio"),
+    "foot_edge": lambda p: _non_negative(p, "margin"),
 }
 
 LANDING_TERMS = ("feet_air_time", "feet_slide", "double_air", "swing_height", "stumble", "foot_edge")
@@ -302,7 +362,8 @@ GAIT_LAMBDA_TERMS = {"pos": "gait_pos", "vel": "gait_vel", "delta": "gait_delta"
 
 class PriorConfig(Strict):
     name: str = "default"
-    seed: int = Field(0, description="The one seed: the env's RNG; learner.seed and terrain.seed follow it unless set")
+    seed: int = Field(0, ge=0,
+                      description="The one seed: the env's RNG; learner.seed and terrain.seed follow it unless set")
     robot: RobotConfig = RobotConfig()
     terrain: TerrainConfig = TerrainConfig()
     sensors: SensorsConfig = SensorsConfig()
@@ -346,6 +407,16 @@ class PriorConfig(Strict):
             raise ValueError(f"learner.use_depth is {use_depth} but sensors.depth.enabled is {enabled}: "
                              "the policy reads depth exactly when the sim casts it (set both, or only the sensor)")
         return data
+
+    @model_validator(mode="after")
+    def _at_least_a_control_step(self):
+        dt = self.env.control_dt
+        for key, value in (("env.episode_s", self.env.episode_s), ("commands.resample_s", self.commands.resample_s),
+                           *((("randomization.push_interval_s", self.randomization.push_interval_s),)
+                             if self.randomization.push_interval_s > 0 else ())):
+            if value < dt:
+                raise ValueError(f"{key} {value} is shorter than a control step (env.control_dt {dt:g} s)")
+        return self
 
     @model_validator(mode="after")
     def _derived_seeds(self):

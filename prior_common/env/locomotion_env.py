@@ -234,6 +234,7 @@ class LocomotionEnv:
         finished_returns = self.episode_return[done_ids].copy()
         if done_ids.size:
             self.reset_ids(done_ids)
+        self._push()
         self._steer()
         self._obs = self._observe(done_ids)
         self._step_heights = self._step_kinematics = None
@@ -435,6 +436,20 @@ class LocomotionEnv:
         ids = np.flatnonzero(self.episode_length % every == 0)
         if ids.size:
             self._new_commands(ids)
+
+    def _push(self) -> None:
+        """randomization.push_interval_s: every that many seconds of an episode the base's planar velocity is set to
+        U(±push_vel) per axis (legged_gym's push), after this step's rewards, so the next step starts pushed."""
+        r = self.cfg.randomization
+        if not (r.enabled and r.push_interval_s > 0):
+            return
+        every = max(1, int(round(r.push_interval_s / self.dt)))
+        ids = np.flatnonzero((self.episode_length > 0) & (self.episode_length % every == 0))
+        if ids.size:
+            qvel = self.qvel[ids]
+            qvel[:, :2] = self.rng.uniform(-r.push_vel, r.push_vel, (ids.size, 2))
+            self.qvel[ids] = qvel
+            self.batch.forward(ids)
 
     def _new_commands(self, ids: np.ndarray) -> None:
         cfg = self.cfg.commands

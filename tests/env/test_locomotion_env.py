@@ -447,3 +447,25 @@ def test_base_height_over_the_scan_mean_moves_smoothly_past_a_nosing():
     assert state.base_height == pytest.approx(z - base_h)
     env.terms["base_height"].params["scan_weight"] = 0.0  # the default: not computed
     assert env._evaluate()[0].base_height_scan is None
+
+
+def test_a_push_sets_the_base_planar_velocity_every_interval_after_the_step():
+    """randomization.push_interval_s 0.1 s: every 5 control steps of an episode the base's planar velocity is set to
+    U(±push_vel) per axis, drawn from the env's RNG; the steps between are the unpushed env's."""
+    import copy
+
+    quiet = {"sensors": {"noise": {"enabled": False}}}
+    pushed = _env(PLANE, quiet, {"randomization": {"push_interval_s": 0.1, "push_vel": 1.0}})
+    calm = _env(PLANE, quiet)
+    rng = np.random.default_rng(0)
+    for step in range(1, 11):
+        a = _actions(rng, scale=0.1)
+        draw = copy.deepcopy(pushed.rng).uniform(-1.0, 1.0, (N, 2))
+        pushed.step(a)
+        calm.step(a)
+        if step < 5:
+            np.testing.assert_array_equal(pushed.qvel[:, :2], calm.qvel[:, :2])
+        if step in (5, 10):
+            np.testing.assert_array_equal(pushed.qvel[:, :2], draw)
+    assert not np.allclose(pushed.qvel[:, :2], calm.qvel[:, :2], atol=0.05)
+    assert np.all(pushed.episode_length == 10)  # nobody fell or was reset: every env was pushed twice
