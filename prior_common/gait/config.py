@@ -40,14 +40,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 SHIPPED_LIBRARY = Path(__file__).parent / "library" / "templates_v1.npz"
 SHIPPED_SOURCE = Path(__file__).parent / "data" / "Schwartz2008.json"
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class SpeedBin(_Strict):
@@ -114,8 +114,18 @@ class GaitConfig(_Strict):
     yaw_gain: float = Field(default=0.5, ge=0, description="fraction of the hip yaw a turning step needs")
     contact_softness: float = Field(default=0.02, ge=0, description="σ (phase) of the soft contact edges")
     ankle_joints: tuple[str, ...] = Field(
-        default=("left_ankle_pitch", "right_ankle_pitch"), description="joints of the r_ankle term"
+        default=("left_ankle_pitch", "right_ankle_pitch"), min_length=1, description="joints of the r_ankle term"
     )
+
+    @field_validator("ankle_joints")
+    @classmethod
+    def _leg_joints(cls, value: tuple[str, ...]) -> tuple[str, ...]:
+        from prior_common.robot.constants import LEG_JOINT_NAMES
+
+        unknown = sorted(set(value) - set(LEG_JOINT_NAMES))
+        if unknown:
+            raise ValueError(f"gait.ankle_joints: unknown leg joint(s) {unknown}; known: {list(LEG_JOINT_NAMES)}")
+        return value
     stride_speed_calibration: bool = Field(
         default=False, description="pick the reference whose stride, played on the robot's legs, moves the base at "
         "the commanded speed (calibration.py); off: the templates' Froude-scaled nominal speeds, ~10 % faster than "

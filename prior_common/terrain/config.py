@@ -13,7 +13,7 @@ BOXES_PER_FRAME = 4
 
 
 class TerrainConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     rows: int = Field(10, ge=1, description="Difficulty levels: row r has difficulty r / (rows - 1).")
     cols: int = Field(20, ge=1, description="Columns of the grid, split between terrain types by `proportions`.")

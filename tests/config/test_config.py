@@ -127,6 +127,8 @@ INVALID = [
     ({"learner": {"estimator": {"gru_dim": 0}}}, "learner.estimator.gru_dim"),
     ({"learner": {"estimator": {"depth_strides": [0, 2, 2]}}}, "learner.estimator.depth_strides"),
     ({"learner": {"estimator": {"depth_kernel_sizes": [5]}}}, "one entry per conv layer"),
+    ({"gait": {"ankle_joints": ["nose"]}}, "gait.ankle_joints"),
+    ({"gait": {"ankle_joints": []}}, "gait.ankle_joints"),
 ]
 
 
