@@ -54,7 +54,8 @@ class DepthConfig(Strict):
     crop: tuple[int, int] = Field((36, 64), description="(rows, cols) of the centred window that is kept and cast.")
     fovy_deg: float = Field(58.0, gt=0, lt=180, description="Vertical FOV of the full footprint.")
     rate_hz: float = Field(30.0, gt=0, description="Depth refresh rate (camera rangefinder interval).")
-    delay_s: float = Field(0.0, ge=0, description="Sensor latency (rangefinder delay).")
+    delay_s: float = Field(0.0, ge=0, le=1.0,
+                           description="Sensor latency (rangefinder delay; its history is kept per env).")
     near: float = Field(0.0, ge=0, description="Depth (m) mapped to 0.")
     far: float = Field(3.0, gt=0, description="Depth (m) mapped to 1; misses read as far.")
     bias: Range = Field((-0.04, 0.04), description="Per-episode depth bias U(low, high) (m).")

@@ -129,6 +129,7 @@ INVALID = [
     ({"learner": {"estimator": {"depth_kernel_sizes": [5]}}}, "one entry per conv layer"),
     ({"gait": {"ankle_joints": ["nose"]}}, "gait.ankle_joints"),
     ({"gait": {"ankle_joints": []}}, "gait.ankle_joints"),
+    ({"sensors": {"depth": {"delay_s": 100.0}}}, "sensors.depth.delay_s"),
 ]
 
 
