@@ -74,7 +74,7 @@ class DepthConfig(Strict):
         return self
 
 
-MAX_HEIGHT_SCAN_POINTS = 4096  # 22× the paper's 17 × 11; a finer grid is a typo, not a sensor
+MAX_HEIGHT_SCAN_POINTS = 16384  # 88× the 17 × 11 here (2 cm over a 2.5 × 1.6 m footprint fits); more is a typo
 
 
 class HeightScanConfig(Strict):
@@ -132,8 +132,8 @@ class CommandConfig(Strict):
     @model_validator(mode="after")
     def _some_walking(self):
         fastest = math.hypot(max(map(abs, self.lin_vel_x)), max(map(abs, self.lin_vel_y)))
-        if fastest > 0 and self.min_speed >= fastest:
-            raise ValueError(f"commands.min_speed {self.min_speed} is at least the fastest command the ranges allow "
+        if fastest > 0 and self.min_speed > fastest:
+            raise ValueError(f"commands.min_speed {self.min_speed} is over the fastest command the ranges allow "
                              f"({fastest:.3f} m/s): every walking command would be set to zero (lower it, or set the planar "
                              "ranges to 0 to command turning in place)")
         return self
@@ -415,7 +415,7 @@ class PriorConfig(Strict):
         for key, value in (("env.episode_s", self.env.episode_s), ("commands.resample_s", self.commands.resample_s),
                            *((("randomization.push_interval_s", self.randomization.push_interval_s),)
                              if self.randomization.push_interval_s > 0 else ())):
-            if value < dt:
+            if round(value / dt) < 1:  # the env counts each in control steps, rounded
                 raise ValueError(f"{key} {value} is shorter than a control step (env.control_dt {dt:g} s)")
         return self
 

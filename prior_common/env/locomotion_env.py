@@ -234,9 +234,9 @@ class LocomotionEnv:
         finished_returns = self.episode_return[done_ids].copy()
         if done_ids.size:
             self.reset_ids(done_ids)
-        self._push()
+        pushed = self._push()
         self._steer()
-        self._obs = self._observe(done_ids)
+        self._obs = self._observe(np.union1d(done_ids, pushed))
         self._step_heights = self._step_kinematics = None
         info = {"log": log, "time_outs": timed_out & ~failed, "episode_return_done": finished_returns,
                 "terminations": reasons, "reward_terms": parts}
@@ -390,7 +390,7 @@ class LocomotionEnv:
 
     def _observe(self, reset_ids: np.ndarray | None = None, peek: bool = False) -> dict[str, np.ndarray]:
         """Observations of every env. Inside step the terrain heights of this step's evaluation are
-        reused, except for the envs just reset (reset_ids); peek: see _depth."""
+        reused, except for the envs just reset or pushed (reset_ids); peek: see _depth."""
         if self._step_heights is None or reset_ids is None:
             quat, lin, ang, gravity, q, qd = self._kinematics()
             base_h, _, scan_h = self._terrain_heights()
@@ -437,12 +437,13 @@ class LocomotionEnv:
         if ids.size:
             self._new_commands(ids)
 
-    def _push(self) -> None:
+    def _push(self) -> np.ndarray:
         """randomization.push_interval_s: every that many seconds of an episode the base's planar velocity is set to
-        U(±push_vel) per axis (legged_gym's push), after this step's rewards, so the next step starts pushed."""
+        U(±push_vel) per axis (legged_gym's push), after this step's rewards, so the next step starts pushed and this
+        step's observation shows it. Returns the envs pushed."""
         r = self.cfg.randomization
         if not (r.enabled and r.push_interval_s > 0):
-            return
+            return np.zeros(0, dtype=np.int64)
         every = max(1, int(round(r.push_interval_s / self.dt)))
         ids = np.flatnonzero((self.episode_length > 0) & (self.episode_length % every == 0))
         if ids.size:
@@ -450,6 +451,7 @@ class LocomotionEnv:
             qvel[:, :2] = self.rng.uniform(-r.push_vel, r.push_vel, (ids.size, 2))
             self.qvel[ids] = qvel
             self.batch.forward(ids)
+        return ids
 
     def _new_commands(self, ids: np.ndarray) -> None:
         cfg = self.cfg.commands

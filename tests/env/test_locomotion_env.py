@@ -467,5 +467,7 @@ def test_a_push_sets_the_base_planar_velocity_every_interval_after_the_step():
             np.testing.assert_array_equal(pushed.qvel[:, :2], calm.qvel[:, :2])
         if step in (5, 10):
             np.testing.assert_array_equal(pushed.qvel[:, :2], draw)
+            obs = pushed.get_observations()  # what the learner sees: the velocity it was pushed to
+            np.testing.assert_allclose(obs["base_lin_vel"][:, :2], pushed._kinematics()[1][:, :2], rtol=1e-6)
     assert not np.allclose(pushed.qvel[:, :2], calm.qvel[:, :2], atol=0.05)
     assert np.all(pushed.episode_length == 10)  # nobody fell or was reset: every env was pushed twice
