@@ -4,6 +4,8 @@
 # lineage's stops? Stage A: DAgger from flat-blind, 250 iterations (PPO from scratch learned to stand);
 # then PPO from A's weights with the exploration noise at 0.25. Run it again to continue where it stopped
 # (from runs/, else from the checkpoint kept here).
+# Measured (2026-12-25, fourth session): no. At its 3 hours alone (iteration 4950, 47.9 M env steps) the mean
+# level was 2.60 and level-5 success 0.00 / 0.02 / 0.41 / 0.99 (training/terrain-teacher/README.md, one-run).
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 export PYTHONPATH="$PWD"
