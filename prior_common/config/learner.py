@@ -117,8 +117,10 @@ class LearnerConfig(BaseModel):
         default="estimator", description="estimator: PRIOR's policy, the actor on [o_t, e_t, phase] with the GRU "
         "state estimator on the H1/H2 histories; privileged: the terrain teacher, an MLP on [o_t, v_t, m_t, phase] "
         "(true base velocity and height scan; no estimator, no depth), the policy the student is distilled from")
-    actor_hidden_dims: list[Size] = Field(default=[512, 256, 128], min_length=1, description="actor MLP on [o_t, e_t, phase] (209-D)")
-    critic_hidden_dims: list[Size] = Field(default=[512, 256, 128], min_length=1, description="critic MLP on [v_t, o_t, m_t, phase]")
+    actor_hidden_dims: list[Size] = Field(default=[512, 256, 128], min_length=1,
+                                          description="actor MLP on [o_t, e_t, phase] (209-D)")
+    critic_hidden_dims: list[Size] = Field(default=[512, 256, 128], min_length=1,
+                                           description="critic MLP on [v_t, o_t, m_t, phase]")
     activation: str = Field(default="elu", description="activation of all MLPs and the CNN")
     init_noise_std: float = Field(default=1.0, gt=0, description="initial std of the Gaussian policy (learnable)")
     max_action_std: float | None = Field(

@@ -134,8 +134,8 @@ class CommandConfig(Strict):
         fastest = math.hypot(max(map(abs, self.lin_vel_x)), max(map(abs, self.lin_vel_y)))
         if fastest > 0 and self.min_speed > fastest:
             raise ValueError(f"commands.min_speed {self.min_speed} is over the fastest command the ranges allow "
-                             f"({fastest:.3f} m/s): every walking command would be set to zero (lower it, or set the planar "
-                             "ranges to 0 to command turning in place)")
+                             f"({fastest:.3f} m/s): every walking command would be set to zero (lower it, or set "
+                             "the planar ranges to 0 to command turning in place)")
         return self
 
 
@@ -173,7 +173,6 @@ class RandomizationConfig(Strict):
         return v
 
 
-
 # Params whose value here means "off" (the term as without them): dropped when a config is built, so a config
 # that sets one to it is the config that never named it (a shipped policy's record, from before the param, stays
 # equal to a preset that pins it off).
@@ -189,7 +188,8 @@ class RewardTerm(Strict):
 
     @field_validator("params")
     @classmethod
-    def _drop_neutral(cls, v: dict) -> dict:
+    def _numbers_or_names(cls, v: dict) -> dict:
+        """Each param a finite number, or (`joints`) a list of names; the neutral ones dropped."""
         for k, x in v.items():
             if isinstance(x, list) != (k in LIST_PARAMS):
                 raise ValueError(f"{k} must be {'a list of names' if k in LIST_PARAMS else 'a number'}, got {x!r}")
@@ -238,58 +238,44 @@ def default_reward_terms() -> dict[str, RewardTerm]:
     }
 
 
-def _non_negative(params: dict, key: str) -> None:
-    if key in params and not float(params[key]) >= 0:  # type: ignore[arg-type]
-        raise ValueError(f"{key} must be >= 0, got {params[key]}")
+def _any(value) -> None:
+    pass
 
 
-def _positive(params: dict, key: str) -> None:
-    if key in params and not float(params[key]) > 0:  # type: ignore[arg-type]
-        raise ValueError(f"{key} must be > 0, got {params[key]}")
+def _non_negative(value) -> None:
+    if not value >= 0:
+        raise ValueError("must be >= 0")
 
 
-def _positive_lambda(params: dict) -> None:
-    _positive(params, "lambda")
+def _positive(value) -> None:
+    if not value > 0:
+        raise ValueError("must be > 0")
 
 
-def _fraction(params: dict, key: str) -> None:
-    if key in params and not 0 <= float(params[key]) <= 1:  # type: ignore[arg-type]
-        raise ValueError(f"{key} must be in [0, 1], got {params[key]}")
+def _fraction(value) -> None:
+    if not 0 <= value <= 1:
+        raise ValueError("must be in [0, 1]")
 
 
-def _direction_weights(params: dict) -> None:
-    for key in ("heading_weight", "bearing_weight"):
-        _fraction(params, key)
+def _leg_joints(names) -> None:
+    C.leg_joint_indices(names)
 
 
-_DIRECTION = ("heading_weight", "bearing_weight")
-# The params each term reads (prior_common/env/rewards.py; the env reads scan_weight, lookahead and the direction
-# weights too): any other name is a misspelling, refused when the config is loaded rather than silently ignored.
-TERM_PARAMS: dict[str, tuple[str, ...]] = {
-    "track_lin_vel_xy": ("sigma", *_DIRECTION),
-    "track_ang_vel_z": ("sigma", "lin_gate_sigma", *_DIRECTION),
-    "base_height": ("target", "scan_weight"),
-    "joint_deviation": ("joints",),
-    "feet_distance": ("min",),
-    "feet_air_time": ("threshold", "max"),
-    "swing_height": ("target", "lookahead"),
-    "stumble": ("ratio",),
-    "foot_edge": ("margin",),
-    **{name: ("lambda",) for name in ("gait_pos", "gait_vel", "gait_delta", "gait_ankle", "gait_contact")},
-}
-
-# Checks of a term's params, run when the config is loaded (a bad name fails there, not at the first step).
-PARAM_CHECKS = {
-    "joint_deviation": lambda p: C.leg_joint_indices(p.get("joints", ())),
-    **{name: _positive_lambda for name in ("gait_pos", "gait_vel", "gait_delta", "gait_ankle", "gait_contact")},
-    "swing_height": lambda p: _non_negative(p, "lookahead"),
-    "track_lin_vel_xy": lambda p: (_positive(p, "sigma"), _direction_weights(p)),
-    "track_ang_vel_z": lambda p: (_positive(p, "sigma"), _non_negative(p, "lin_gate_sigma"), _direction_weights(p)),
-    "base_height": lambda p: _fraction(p, "scan_weight"),
-    "feet_distance": lambda p: _non_negative(p, "min"),
-    "feet_air_time": lambda p: (_non_negative(p, "threshold"), _non_negative(p, "max")),
-    "stumble": lambda p: _non_negative(p, "ratio"),
-    "foot_edge": lambda p: _non_negative(p, "margin"),
+_DIRECTION = {"heading_weight": _fraction, "bearing_weight": _fraction}
+# Every param each term reads (prior_common/env/rewards.py; the env reads scan_weight, lookahead and the direction
+# weights too) with the check of its value, run when the config loads: any other name is a misspelling, refused
+# there rather than silently ignored, and a bad value fails there, not at the first step.
+TERM_PARAMS: dict[str, dict] = {
+    "track_lin_vel_xy": {"sigma": _positive, **_DIRECTION},
+    "track_ang_vel_z": {"sigma": _positive, "lin_gate_sigma": _non_negative, **_DIRECTION},
+    "base_height": {"target": _any, "scan_weight": _fraction},
+    "joint_deviation": {"joints": _leg_joints},
+    "feet_distance": {"min": _non_negative},
+    "feet_air_time": {"threshold": _non_negative, "max": _non_negative},
+    "swing_height": {"target": _any, "lookahead": _non_negative},
+    "stumble": {"ratio": _non_negative},
+    "foot_edge": {"margin": _non_negative},
+    **{name: {"lambda": _positive} for name in ("gait_pos", "gait_vel", "gait_delta", "gait_ankle", "gait_contact")},
 }
 
 LANDING_TERMS = ("feet_air_time", "feet_slide", "double_air", "swing_height", "stumble", "foot_edge")
@@ -323,16 +309,16 @@ class RewardsConfig(Strict):
         if unknown:
             raise ValueError(f"rewards.terms: unknown term(s) {unknown}; known: {sorted(known)}")
         for name, term in value.items():
-            accepted = TERM_PARAMS.get(name, ())
+            accepted = TERM_PARAMS.get(name, {})
             unknown_params = sorted(set(term.params) - set(accepted))
             if unknown_params:
                 raise ValueError(f"rewards.terms.{name}.params: unknown {unknown_params}; "
                                  f"{name} takes {sorted(accepted) if accepted else 'no params'}")
-            if name in PARAM_CHECKS:
+            for key, x in term.params.items():
                 try:
-                    PARAM_CHECKS[name](term.params)
+                    accepted[key](x)
                 except (ValueError, TypeError) as err:
-                    raise ValueError(f"rewards.terms.{name}.params: {err}") from None
+                    raise ValueError(f"rewards.terms.{name}.params: {key} {err}, got {x}") from None
         return value
 
 
@@ -412,9 +398,10 @@ class PriorConfig(Strict):
     @model_validator(mode="after")
     def _at_least_a_control_step(self):
         dt = self.env.control_dt
-        for key, value in (("env.episode_s", self.env.episode_s), ("commands.resample_s", self.commands.resample_s),
-                           *((("randomization.push_interval_s", self.randomization.push_interval_s),)
-                             if self.randomization.push_interval_s > 0 else ())):
+        periods = {"env.episode_s": self.env.episode_s, "commands.resample_s": self.commands.resample_s}
+        if self.randomization.push_interval_s > 0:  # 0: no pushes
+            periods["randomization.push_interval_s"] = self.randomization.push_interval_s
+        for key, value in periods.items():
             if round(value / dt) < 1:  # the env counts each in control steps, rounded
                 raise ValueError(f"{key} {value} is shorter than a control step (env.control_dt {dt:g} s)")
         return self

@@ -236,7 +236,7 @@ class LocomotionEnv:
             self.reset_ids(done_ids)
         pushed = self._push()
         self._steer()
-        self._obs = self._observe(np.union1d(done_ids, pushed))
+        self._obs = self._observe(np.union1d(done_ids, pushed) if pushed.size else done_ids)
         self._step_heights = self._step_kinematics = None
         info = {"log": log, "time_outs": timed_out & ~failed, "episode_return_done": finished_returns,
                 "terminations": reasons, "reward_terms": parts}

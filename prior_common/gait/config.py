@@ -116,16 +116,6 @@ class GaitConfig(_Strict):
     ankle_joints: tuple[str, ...] = Field(
         default=("left_ankle_pitch", "right_ankle_pitch"), min_length=1, description="joints of the r_ankle term"
     )
-
-    @field_validator("ankle_joints")
-    @classmethod
-    def _leg_joints(cls, value: tuple[str, ...]) -> tuple[str, ...]:
-        from prior_common.robot.constants import LEG_JOINT_NAMES
-
-        unknown = sorted(set(value) - set(LEG_JOINT_NAMES))
-        if unknown:
-            raise ValueError(f"gait.ankle_joints: unknown leg joint(s) {unknown}; known: {list(LEG_JOINT_NAMES)}")
-        return value
     stride_speed_calibration: bool = Field(
         default=False, description="pick the reference whose stride, played on the robot's legs, moves the base at "
         "the commanded speed (calibration.py); off: the templates' Froude-scaled nominal speeds, ~10 % faster than "
@@ -137,6 +127,16 @@ class GaitConfig(_Strict):
     human: HumanMappingConfig = HumanMappingConfig()
     clip: ClipContactConfig = ClipContactConfig()
     preprocess: PreprocessConfig = PreprocessConfig()
+
+    @field_validator("ankle_joints")
+    @classmethod
+    def _leg_joints(cls, value: tuple[str, ...]) -> tuple[str, ...]:
+        from prior_common.robot.constants import LEG_JOINT_NAMES
+
+        unknown = sorted(set(value) - set(LEG_JOINT_NAMES))
+        if unknown:
+            raise ValueError(f"gait.ankle_joints: unknown leg joint(s) {unknown}; known: {list(LEG_JOINT_NAMES)}")
+        return value
 
     def resolved_library_path(self) -> Path:
         return self.library_path if self.library_path is not None else SHIPPED_LIBRARY
