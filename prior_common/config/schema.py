@@ -189,13 +189,13 @@ class RewardTerm(Strict):
     @field_validator("params")
     @classmethod
     def _numbers_or_names(cls, v: dict) -> dict:
-        """Each param a finite number, or (`joints`) a list of names; the neutral ones dropped."""
+        """Each param a finite number, or (`joints`) a list of names."""
         for k, x in v.items():
             if isinstance(x, list) != (k in LIST_PARAMS):
                 raise ValueError(f"{k} must be {'a list of names' if k in LIST_PARAMS else 'a number'}, got {x!r}")
             if not isinstance(x, list) and not math.isfinite(x):
                 raise ValueError(f"{k} must be finite, got {x}")
-        return {k: x for k, x in v.items() if not (k in NEUTRAL_PARAMS and x == NEUTRAL_PARAMS[k])}
+        return v
 
 
 def default_reward_terms() -> dict[str, RewardTerm]:
@@ -319,7 +319,10 @@ class RewardsConfig(Strict):
                     accepted[key](x)
                 except (ValueError, TypeError) as err:
                     raise ValueError(f"rewards.terms.{name}.params: {key} {err}, got {x}") from None
-        return value
+        # the neutral ones dropped only now, so that a term which does not read one still refuses it by name
+        return {name: term.model_copy(update={"params": {k: x for k, x in term.params.items()
+                                                         if not (k in NEUTRAL_PARAMS and x == NEUTRAL_PARAMS[k])}})
+                for name, term in value.items()}
 
 
 class TerminationConfig(Strict):

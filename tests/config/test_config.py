@@ -130,6 +130,8 @@ INVALID = [
     ({"gait": {"ankle_joints": ["nose"]}}, "gait.ankle_joints"),
     ({"gait": {"ankle_joints": []}}, "gait.ankle_joints"),
     ({"sensors": {"depth": {"delay_s": 100.0}}}, "sensors.depth.delay_s"),
+    # a param at its neutral value on a term that does not read it is still a misspelling
+    ({"rewards": {"terms": {"orientation": {"params": {"bearing_weight": 0.0}}}}}, "orientation takes no params"),
 ]
 
 
@@ -145,6 +147,12 @@ def test_invalid_value_names_the_field(data, field):
 def test_unknown_reward_term_message_names_the_term():
     with pytest.raises(ConfigError, match="fly_high"):
         config_from_dict({"rewards": {"terms": {"fly_high": {"weight": 1.0}}}})
+
+
+def test_a_neutral_direction_weight_is_the_config_that_never_named_it():
+    named = config_from_dict({"rewards": {"terms": {"track_lin_vel_xy": {"params": {"bearing_weight": 0.0}}}}})
+    assert "bearing_weight" not in named.rewards.terms["track_lin_vel_xy"].params
+    assert named == PriorConfig()
 
 
 def test_validate_assignment():
