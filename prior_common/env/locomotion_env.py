@@ -80,6 +80,7 @@ class LocomotionEnv:
         self.heading = np.zeros(n)  # target heading of the steered commands (rad)
         self.steered = np.zeros(n, dtype=bool)  # ω_z of this env's command comes from its heading error
         self.episode_length = np.zeros(n, dtype=np.int64)
+        self.judged = np.ones(n, dtype=bool)  # False: a staggered first episode, which the curriculum does not judge
         self.episode_return = np.zeros(n)
         self.start_xy = np.zeros((n, 2))
         self.commanded_xy = np.zeros((n, 2))  # where exact tracking of the episode's commands would be
@@ -117,9 +118,18 @@ class LocomotionEnv:
             spec["depth"] = (tuple(self.cfg.sensors.depth.crop), "float32")
         return spec
 
-    def reset(self) -> dict[str, np.ndarray]:
-        """Restart every env (a learner's restart, not the end of episodes: the curriculum does not judge it)."""
+    def reset(self, stagger: bool = False) -> dict[str, np.ndarray]:
+        """Restart every env (a learner's restart, not the end of episodes: the curriculum does not judge it).
+
+        stagger: each env's episode clock starts at a uniform draw in [0, max_episode_length) (legged_gym's
+        `init_at_random_ep_len`), so that the episodes do not all end together. Without it every env starts
+        its episode at once and, since most episodes time out, they stay in step: each 24-step rollout then
+        holds one half second of episode time (every env just spawned, or every env at its 10 s command change)
+        instead of a spread of them. Those first, shortened episodes are not judged by the curriculum."""
         self.reset_ids(np.arange(self.num_envs), judge=False)
+        if stagger:
+            self.episode_length[:] = self.rng.integers(0, self.max_episode_length, self.num_envs)
+            self.judged[:] = False
         self._first_reset = False
         self._obs = self._observe()
         return self._obs
@@ -142,14 +152,8 @@ class LocomotionEnv:
         if ids.size == 0:
             return
         if judge and not self._first_reset and self.cfg.env.curriculum:
-            walked = np.linalg.norm(self.qpos[ids, :2] - self.start_xy[ids], axis=1)
-            # over the full episode length (Rudin et al., Isaac Lab), not the time it lasted: a robot that
-            # tracks well and then falls early has walked less than half of it and is demoted. The distance
-            # is the commanded pose's displacement, not speed × time: a yaw command curls the path, and a
-            # robot that followed it exactly must not be demoted for ending near its start.
-            remaining_s = (self.max_episode_length - self.episode_length[ids]) * self.dt
-            commanded = commanded_distance(self.start_xy[ids], self.commanded_xy[ids], self.commands[ids], remaining_s)
-            self.curriculum.update(ids, walked, commanded)
+            self._judge(ids[self.judged[ids]])
+        self.judged[ids] = True
         self._place_terrain(ids)
         self.randomizer.apply(ids, self.batch)
         b = self.batch
@@ -188,6 +192,19 @@ class LocomotionEnv:
         self._depth_stale[ids] = True
         self.depth_bias[ids] = self.rng.uniform(d.bias[0], d.bias[1], ids.size) if self.cfg.sensors.noise.enabled else 0.0
         self.prev_foot_pos[ids] = self._foot_positions(ids)
+
+    def _judge(self, ids: np.ndarray) -> None:
+        """The curriculum moves these envs, whose episodes ended, by how far they walked."""
+        if ids.size == 0:
+            return
+        walked = np.linalg.norm(self.qpos[ids, :2] - self.start_xy[ids], axis=1)
+        # over the full episode length (Rudin et al., Isaac Lab), not the time it lasted: a robot that
+        # tracks well and then falls early has walked less than half of it and is demoted. The distance
+        # is the commanded pose's displacement, not speed × time: a yaw command curls the path, and a
+        # robot that followed it exactly must not be demoted for ending near its start.
+        remaining_s = (self.max_episode_length - self.episode_length[ids]) * self.dt
+        commanded = commanded_distance(self.start_xy[ids], self.commanded_xy[ids], self.commands[ids], remaining_s)
+        self.curriculum.update(ids, walked, commanded)
 
     def step(self, actions: np.ndarray):
         """One control step of every env: (obs, reward, terminated, truncated, info). Done envs are reset in

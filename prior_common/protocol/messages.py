@@ -211,17 +211,19 @@ class StepRequest:
 
 @dataclass
 class ResetRequest:
-    """Reset every env of the server; the next step is number 0."""
+    """Reset every env of the server; the next step is number 0. `stagger`: each env's episode clock starts at a
+    random point of an episode (LocomotionEnv.reset), so that the envs' episodes do not end together."""
 
     seed: int | None = None
+    stagger: bool = False
 
     def to_wire(self) -> dict:
-        return {"type": "reset", "seed": self.seed}
+        return {"type": "reset", "seed": self.seed, "stagger": self.stagger}
 
     @classmethod
     def from_wire(cls, m: dict) -> ResetRequest:
         expect_type(m, "reset")
-        return cls(get_int(m, "seed", required=False))
+        return cls(get_int(m, "seed", required=False), get_field(m, "stagger", bool, required=False, default=False))
 
 
 @dataclass

@@ -146,7 +146,9 @@ class LearnerRunner:
         self.iteration = 0
         self._stop_at = cfg.max_iterations  # the progress line's "it k/stop"; learn() sets it
         self._obs = obs
-        self._buffers_stale = False  # the last rollout lost columns or was cut short: rebuild before the next
+        # the last rollout lost columns or was cut short: rebuild and reset before the next. At the start too when
+        # the episodes are staggered: the env was built with every episode starting at once
+        self._buffers_stale = cfg.stagger_episodes
         self._writer: Any = None
         self._last_estimates_time = 0.0
         self._callback_errors: set[str] = set()
@@ -488,7 +490,7 @@ class LearnerRunner:
         return True
 
     def _reset_env(self) -> TensorDict:
-        obs = self.env.reset()
+        obs = self.env.reset(stagger=self.cfg.stagger_episodes)
         if ObsDims.from_observations(obs, self.cfg.use_depth, self.dims.num_actions) != self.dims:
             raise ValueError("the env's observation sizes changed; servers with another config joined?")
         return obs

@@ -176,8 +176,8 @@ class SimServer:
                     InfoRequest.from_wire(unpack(data, limits=self.request_limits))
                 query.reply(key, pack(self.info().to_wire(), limits=REPLY_LIMITS))
             elif kind == "reset":
-                ResetRequest.from_wire(unpack(data, limits=self.request_limits))
-                query.reply(key, pack(self.reset().to_wire(self.depth), limits=REPLY_LIMITS))
+                request = ResetRequest.from_wire(unpack(data, limits=self.request_limits))
+                query.reply(key, pack(self.reset(request.stagger).to_wire(self.depth), limits=REPLY_LIMITS))
             else:
                 request = StepRequest.from_wire(unpack(data, limits=self.request_limits),
                                                 num_envs=self.env.num_envs, num_actions=NUM_ACTIONS,
@@ -220,8 +220,8 @@ class SimServer:
             config=cfg.model_dump(mode="json"), terrain=env.terrain_description(), selected=self.selected,
             instance=self.instance)
 
-    def reset(self) -> ResetReply:
-        obs = self.env.reset()
+    def reset(self, stagger: bool = False) -> ResetReply:
+        obs = self.env.reset(stagger)
         self.next_step = 0
         return ResetReply(self.server_id, 0, obs, self.instance)
 

@@ -385,6 +385,26 @@ def test_a_restart_is_not_judged_by_the_curriculum():
     assert list(env.curriculum.levels) == [1, 2]
 
 
+def test_a_staggered_restart_spreads_the_episode_clocks_and_leaves_its_first_episodes_unjudged():
+    cfg = {"terrain": {"rows": 4, "cols": 2, "proportions": {"plane": 1.0, "boxes": 1.0}}, "env": {"episode_s": 0.4}}
+    env = _env(cfg, n=16)
+    env.reset(stagger=True)
+    T = env.max_episode_length  # 20 control steps
+    clocks = env.episode_length.copy()
+    assert np.all((clocks >= 0) & (clocks < T)) and len(set(clocks.tolist())) > 4
+    env.curriculum.levels[:] = 2
+    first_timeout = np.full(16, -1)
+    for t in range(2 * T):
+        _, _, term, trunc, _ = env.step(np.zeros((16, 12), np.float32))
+        assert not term.any()  # standing on a plane or low boxes: every episode times out
+        first_timeout[(first_timeout < 0) & trunc] = t
+        if t == T - 1:  # every first episode has timed out, each after its own remaining steps, none judged
+            assert np.array_equal(first_timeout, T - 1 - clocks)
+            assert np.all(env.curriculum.levels == 2)
+    # the second episodes ran the full length and stood still: those asked to walk are judged, and demoted
+    assert np.any(env.curriculum.levels < 2)
+
+
 def test_past_the_top_level_goes_to_a_valid_level():
     env = _curriculum_env()
     env.curriculum.levels[0] = env.grid.rows - 1

@@ -202,3 +202,24 @@ def test_a_server_of_another_preset_is_refused_by_name(loopback, servers, caplog
         assert [m.server_id for m in env.members] == ["a"]
     finally:
         env.close()
+
+
+def test_a_staggered_reset_reaches_the_servers_and_spreads_their_episode_ends(loopback, servers):
+    """The learner's reset(stagger=True) travels in the reset request: a server's envs time out at the steps
+    the in-process env of the same seed and config times them out, not all at once."""
+    servers("a", seeds={"a": 2}, extra={"a": ("--set", "env.episode_s=0.2")})  # 10 control steps
+    env = remote_env(loopback, 1)
+    local = LocalVecEnv(LocomotionEnv(load_preset("cpu-small", {"env": {"episode_s": 0.2}}), num_envs=4,
+                                      num_threads=1, seed=2))
+    try:
+        env.reset(stagger=True)
+        local.reset(stagger=True)
+        first_end = np.full(4, -1)
+        for t in range(10):
+            _, _, dones, extras = env.step(torch.zeros(4, 12))
+            _, _, ref_dones, ref_extras = local.step(torch.zeros(4, 12))
+            assert torch.equal(dones, ref_dones) and torch.equal(extras["time_outs"], ref_extras["time_outs"])
+            first_end[(first_end < 0) & dones.numpy()] = t
+        assert np.all(first_end >= 0) and len(set(first_end.tolist())) > 1
+    finally:
+        env.close()

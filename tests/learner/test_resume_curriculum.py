@@ -38,9 +38,10 @@ def test_a_resumed_run_puts_its_envs_back_at_their_saved_levels(tmp_path):
     assert env.terrain_levels() == first.env.terrain_levels()
     resumed.learn(1)  # the first rollout starts on the saved tiles
     resumed.close()
-    unfinished = env.episode_length == resumed.cfg.num_steps_per_env  # no episode ended: never moved
-    assert unfinished.any()
-    assert env.tile[unfinished, 0].tolist() == saved[unfinished].tolist()
+    # its episodes were staggered (learner.stagger_episodes), so the curriculum judges none of the first ones:
+    # an env whose first episode ended within the rollout began its next one on the saved level too
+    assert env.tile[:, 0].tolist() == saved.tolist()
+    assert len(set(env.episode_length.tolist())) > 1
 
 
 def test_saved_levels_of_another_env_count_are_drawn_per_type_and_bad_ones_refused(tmp_path):

@@ -134,3 +134,15 @@ def test_variants_train(variant):
     assert runner.iteration == 2 and all(math.isfinite(v) for v in stats[-1]["losses"].values())
     if not runner.cfg.use_height_estimation:
         assert "estimator/height_scan" not in stats[-1]["losses"]
+
+
+@pytest.mark.parametrize("stagger", [True, False])
+def test_the_first_rollout_starts_with_the_episode_clocks_spread_unless_off(stagger):
+    runner = small_runner(num_envs=32, stagger_episodes=stagger, env_kwargs={"episode_length": 50})
+    assert bool((runner.env.episode_length_buf == 0).all())  # as the env was built: every episode at step 0
+    runner.learn(1)
+    clocks = runner.env.episode_length_buf  # after one rollout of 8 steps
+    if stagger:  # started anywhere in [0, 50): most are past 8, and they differ
+        assert int(clocks.max()) > runner.cfg.num_steps_per_env and len(set(clocks.tolist())) > 10
+    else:  # started at 0 (an env that ended within the rollout started again)
+        assert int(clocks.max()) <= runner.cfg.num_steps_per_env

@@ -83,6 +83,11 @@ def test_reset_and_info_requests():
     assert isinstance(InfoRequest.from_wire(wire(InfoRequest())), InfoRequest)
     with pytest.raises(ProtocolError):
         ResetRequest.from_wire(wire({"type": "reset", "seed": "x"}))
+    assert ResetRequest.from_wire(wire(ResetRequest(stagger=True))).stagger is True
+    assert ResetRequest.from_wire(wire({"type": "reset"})).stagger is False  # a learner from before the field
+    with pytest.raises(ProtocolError) as e:
+        ResetRequest.from_wire(wire({"type": "reset", "stagger": 1}))
+    assert e.value.field == "stagger"
 
 
 def test_step_reply_round_trip_decodes_depth_to_normalised_float():

@@ -51,8 +51,8 @@ class LocalVecEnv(ElasticVecEnv):
     def get_observations(self) -> TensorDict:
         return self._obs
 
-    def reset(self) -> TensorDict:
-        self._obs = obs_to_tensordict(self.env.reset(), self.device)
+    def reset(self, stagger: bool = False) -> TensorDict:
+        self._obs = obs_to_tensordict(self.env.reset(stagger), self.device)
         return self._obs
 
     def step(self, actions: torch.Tensor):

@@ -145,6 +145,7 @@ class RemoteVecEnv(ElasticVecEnv):
         self.episode_length_buf = torch.zeros(0, dtype=torch.long, device=self.device)
         self.stats = TransportStats()
         self._spec: dict | None = None  # observation spec every member must share
+        self._stagger = False  # what the learner's last reset asked: members that join later are reset so too
         self._refused: set[str] = set()  # live servers that are incompatible (not retried until they leave)
         self._lock = threading.Lock()
         self._live = LiveServers(session, on_change=self._on_liveliness)
@@ -336,7 +337,7 @@ class RemoteVecEnv(ElasticVecEnv):
             raise ServerFailure(f"bad reply: {e}") from None
 
     def _reset_members(self, members: list[Member]) -> list[bool]:
-        payload = pack(ResetRequest().to_wire())
+        payload = pack(ResetRequest(stagger=self._stagger).to_wire())
         results = self._query_all([(keys.sim_reset(m.server_id), payload) for m in members], self.request_timeout_s)
         ok = []
         for m, result in zip(members, results):
@@ -360,8 +361,10 @@ class RemoteVecEnv(ElasticVecEnv):
 
     # ---- VecEnv ----------------------------------------------------------------------------
 
-    def reset(self) -> TensorDict:
-        """Reset every env of every member; returns the first observations."""
+    def reset(self, stagger: bool = False) -> TensorDict:
+        """Reset every env of every member (`stagger`: and so members that join later); returns the first
+        observations."""
+        self._stagger = stagger
         self._drop_departed()
         self._reset_members([m for m in self.members if m.alive])
         self.episode_length_buf.zero_()

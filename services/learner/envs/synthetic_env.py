@@ -72,8 +72,11 @@ class SyntheticVecEnv(ElasticVecEnv):
         self._allocate()
         return True
 
-    def reset(self) -> TensorDict:
+    def reset(self, stagger: bool = False) -> TensorDict:
         self._allocate()
+        if stagger:
+            self.episode_length_buf = torch.randint(0, self.max_episode_length, (self.num_envs,),
+                                                    generator=self.generator)
         return self._observations()
 
     # ---- internals -----------------------------------------------------------------------------
