@@ -58,7 +58,8 @@ def capture_updates(runner: LearnerRunner) -> list[dict]:
 
 def test_stored_log_probs_are_the_lagged_behaviour_policys():
     num_envs, iterations = 6, 4
-    cfg = small_config(use_depth=True, overlap=True)
+    # the replay starts from the observations the runner was built with: no staggered reset before the first rollout
+    cfg = small_config(use_depth=True, overlap=True, stagger_episodes=False)
     env = RecordingEnv(num_envs, depth_shape=(36, 64), seed=3, termination_prob=0.05, episode_length=12)
     runner = LearnerRunner(env, cfg, print_progress=False)
     first_obs = runner._obs.clone()
