@@ -105,9 +105,10 @@ class LearnerConfig(BaseModel):
         "observation history, mirrored back, and the action mean, both from a zero GRU state "
         "(prior_common/robot/symmetry.py); 0 = off")
     stagger_episodes: bool = Field(
-        default=True, description="at the start of a run (and a resume, and sim servers joining) each env's "
+        default=False, description="at the start of a run (and a resume, and sim servers joining) each env's "
         "episode clock starts at a random point of an episode (legged_gym's init_at_random_ep_len): otherwise the "
-        "envs' episodes, most of which time out, end together and each rollout holds one slice of episode time")
+        "envs' episodes, most of which time out, end together and each rollout holds one slice of episode time. "
+        "Off by default because every policy shipped before it was trained so; the paper preset turns it on")
     symmetric_inference: bool = Field(
         default=False, description="eval, play and the policy API act with ½ (π(o) + M π(M o)), the action averaged "
         "with the mirrored robot's (services/learner/serving/policy.py SymmetricPolicy): exactly mirror-equivariant, twice "

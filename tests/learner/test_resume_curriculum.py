@@ -10,19 +10,20 @@ from prior_common.config.presets import deep_merge
 from tests.evaluation.helpers import CURRICULUM, TINY_LEARNER
 
 
-def _runner(out, seed=0):
+def _runner(out, seed=0, stagger=False):
     from prior_common.env import LocomotionEnv
     from services.learner.envs.local_env import LocalVecEnv
     from services.learner.runner import LearnerRunner
 
     cfg = load_preset("flat-blind", deep_merge(CURRICULUM, {
-        "env": {"num_envs": 8, "num_threads": 1}, "terrain": {"max_init_level": 0}, "learner": TINY_LEARNER,
-        "seed": seed}))
+        "env": {"num_envs": 8, "num_threads": 1}, "terrain": {"max_init_level": 0},
+        "learner": dict(TINY_LEARNER, stagger_episodes=stagger), "seed": seed}))
     env = LocalVecEnv(LocomotionEnv(cfg))
     return LearnerRunner(env, cfg.learner, out_dir=out, config_json=cfg.model_dump_json(), print_progress=False)
 
 
-def test_a_resumed_run_puts_its_envs_back_at_their_saved_levels(tmp_path):
+@pytest.mark.parametrize("stagger", [False, True])
+def test_a_resumed_run_puts_its_envs_back_at_their_saved_levels(tmp_path, stagger):
     first = _runner(tmp_path / "a")
     curriculum = first.env.env.curriculum
     curriculum.levels[:] = [2, 1, 2, 0, 1, 2, 2, 1]
@@ -30,7 +31,7 @@ def test_a_resumed_run_puts_its_envs_back_at_their_saved_levels(tmp_path):
     path = first.save(tmp_path / "ckpt.pt")
     first.close()
 
-    resumed = _runner(tmp_path / "b", seed=1)  # max_init_level 0: every env would start at level 0
+    resumed = _runner(tmp_path / "b", seed=1, stagger=stagger)  # max_init_level 0: every env would start at level 0
     env = resumed.env.env
     assert not env.curriculum.levels.any()
     resumed.load(path)
@@ -38,10 +39,14 @@ def test_a_resumed_run_puts_its_envs_back_at_their_saved_levels(tmp_path):
     assert env.terrain_levels() == first.env.terrain_levels()
     resumed.learn(1)  # the first rollout starts on the saved tiles
     resumed.close()
-    # its episodes were staggered (learner.stagger_episodes), so the curriculum judges none of the first ones:
-    # an env whose first episode ended within the rollout began its next one on the saved level too
-    assert env.tile[:, 0].tolist() == saved.tolist()
-    assert len(set(env.episode_length.tolist())) > 1
+    if stagger:  # the curriculum judges none of the first episodes: an env whose first episode ended within the
+        # rollout began its next one on the saved level too
+        assert env.tile[:, 0].tolist() == saved.tolist()
+        assert len(set(env.episode_length.tolist())) > 1
+    else:
+        unfinished = env.episode_length == resumed.cfg.num_steps_per_env  # no episode ended: never moved
+        assert unfinished.any()
+        assert env.tile[unfinished, 0].tolist() == saved[unfinished].tolist()
 
 
 def test_saved_levels_of_another_env_count_are_drawn_per_type_and_bad_ones_refused(tmp_path):

@@ -14,6 +14,9 @@ sensors:
   depth: {enabled: false}
 learner:
   use_depth: false
+  # flat-blind, terrain-teacher and perceptive were trained before learner.stagger_episodes existed, with every
+  # env's episode starting at once: their presets keep the recipe their shipped records ran
+  stagger_episodes: false
   # A mirror loss (actions of the mirrored observation history, mirrored back, against the actions):
   # without it the policy trained to a turning bias of −0.22 rad/s when commanded straight.
   symmetry_coef: 0.5

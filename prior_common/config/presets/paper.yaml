@@ -18,6 +18,8 @@ learner:
   gamma: 0.99
   lam: 0.95
   max_grad_norm: 1.0
+  # each env's first episode starts at a random point of it (Isaac Lab's and legged_gym's training scripts do)
+  stagger_episodes: true
   value_loss_coef: 1.0
   actor_hidden_dims: [512, 256, 128]
   critic_hidden_dims: [512, 256, 128]

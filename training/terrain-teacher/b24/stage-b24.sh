@@ -5,4 +5,5 @@
 # its envs' episodes had drifted apart (each fall moves one); every resumption (B20-B22) put them back in step.
 exec "$(dirname "$0")/../../stage.sh" --convert training/terrain-teacher/b22/warm-optimizer.py \
   terrain-teacher terrain-teacher-b24 20000 \
-  training/terrain-teacher/b24/latest.pt prior_common/policies/terrain-teacher.pt -- --resume
+  training/terrain-teacher/b24/latest.pt prior_common/policies/terrain-teacher.pt -- --resume \
+  --set learner.stagger_episodes=true
