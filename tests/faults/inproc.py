@@ -38,8 +38,8 @@ class Faulty:
             obs[self.key][self.env_index, 3] = self.value
         return obs
 
-    def reset(self):
-        obs = self.env.reset()
+    def reset(self, stagger=False):
+        obs = self.env.reset(stagger)
         return self._spoil(obs) if self.reset_bad else obs
 
     def step(self, actions):
