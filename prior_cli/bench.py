@@ -26,6 +26,9 @@ def register(sub) -> None:
     s.add_argument("--action-noise", type=float, default=0.2,
                    help="σ of the random actions of all three loops (0: the default pose, robots stand; 0.2: they "
                         "fall every ~2 s and the env resets often)")
+    s.add_argument("--no-depth", action="store_true",
+                   help="no depth camera in any loop (a privileged teacher's step: terrain-teacher); by default the "
+                        "depth camera is on whatever the preset says")
     s.add_argument("--json", action="store_true", help="print JSON only")
     add_preset_args(s)
     s.set_defaults(func=cmd_sim)
@@ -60,7 +63,7 @@ def cmd_sim(args) -> int:
     cfg = load_config(args)
     log = None if args.json else (lambda line: print(line, file=sys.stderr, flush=True))
     result = run_sim_bench(cfg, args.envs, args.seconds, args.threads, rounds=args.rounds, log=log,
-                           action_noise=args.action_noise)
+                           action_noise=args.action_noise, depth=not args.no_depth)
     print(json.dumps(result))
     return 0
 

@@ -127,7 +127,7 @@ def naive_loop(cfg: PriorConfig, num_envs: int, action_noise: float = 0.2):
             d.ctrl[:C.NUM_ACTIONS] += noise * rng.standard_normal(C.NUM_ACTIONS)
             for _ in range(cfg.env.decimation):
                 mujoco.mj_step(model, d)
-                if d.time >= next_depth[i]:
+                if depth_cfg.enabled and d.time >= next_depth[i]:
                     next_depth[i] += period
                     origin, dirs = camera_rays(model, d, cam, rows, cols)
                     mujoco.mj_multiRay(model, d, origin, dirs.ravel(), None, 1, torso, geomid[:n_rays],
@@ -146,13 +146,14 @@ def naive_loop(cfg: PriorConfig, num_envs: int, action_noise: float = 0.2):
 
 
 def run_sim_bench(cfg: PriorConfig, num_envs: int, seconds: float, threads: int, rounds: int = 5,
-                  log=None, action_noise: float = 0.2) -> dict:
+                  log=None, action_noise: float = 0.2, depth: bool = True) -> dict:
     """`seconds` of timing per loop, split into `rounds` interleaved rounds; rates are medians.
     All three loops move the leg targets by action_noise · N(0, 1) actions: 0.2 makes the robots fall
     every ~2 s (env resets ≈ 5× as often as in training once a policy walks), 0 holds the
-    default pose (time-outs only: the steady state of a policy that walks)."""
+    default pose (time-outs only: the steady state of a policy that walks). depth: the depth camera on in
+    every loop (the service's step, whatever the preset says), or off in every loop (a privileged teacher's)."""
     cfg = cfg.model_copy(deep=True)
-    cfg.sensors.depth.enabled = True
+    cfg.sensors.depth.enabled = depth
     env_step, counts = env_loop(cfg, num_envs, threads, action_noise)
     loops = {"ceiling": ceiling_loop(cfg, num_envs, threads, action_noise), "env": env_step,
              "naive": naive_loop(cfg, num_envs, action_noise)}
@@ -170,7 +171,7 @@ def run_sim_bench(cfg: PriorConfig, num_envs: int, seconds: float, threads: int,
                  for a, b in (("env", "ceiling"), ("env", "naive"), ("ceiling", "naive"))}
     paired = {k: float(np.median(v)) for k, v in per_round.items()}
     return {
-        "envs": num_envs, "threads": threads, "depth": list(cfg.sensors.depth.crop),
+        "envs": num_envs, "threads": threads, "depth": list(cfg.sensors.depth.crop) if depth else None,
         "height_scan": list(cfg.sensors.height_scan.shape), "rounds": rounds, "action_noise": action_noise,
         "ceiling": round(ceiling, 1), "env": round(env, 1), "naive": round(naive, 1),
         **{k: round(v, 3) for k, v in paired.items()},

@@ -47,3 +47,12 @@ def test_bench_sim_prints_one_json_object():
         assert len(ratios) == 2 and result[key] == pytest.approx(float(np.median(ratios)), abs=2e-3)
     for low, high in result["spread"].values():
         assert 0 < low <= high
+
+
+def test_bench_sim_without_depth_casts_no_camera_and_says_so():
+    line = prior("bench", "sim", "--envs", "4", "--seconds", "0.3", "--threads", "1", "--rounds", "1", "--no-depth",
+                 "--preset", "terrain-teacher", "--json").strip().splitlines()[-1]
+    result = json.loads(line)
+    assert result["depth"] is None and result["height_scan"] == [17, 11]
+    for key in ("ceiling", "env", "naive"):
+        assert result[key] > 0
