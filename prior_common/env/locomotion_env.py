@@ -125,7 +125,8 @@ class LocomotionEnv:
         `init_at_random_ep_len`), so that the episodes do not all end together. Without it every env starts
         its episode at once and, since most episodes time out, they stay in step: each 24-step rollout then
         holds one half second of episode time (every env just spawned, or every env at its 10 s command change)
-        instead of a spread of them. Those first, shortened episodes are not judged by the curriculum."""
+        instead of a spread of them. Those first, shortened episodes are not judged by the curriculum, nor counted in
+        the logged episode length and return."""
         self.reset_ids(np.arange(self.num_envs), judge=False)
         if stagger:
             self.episode_length[:] = self.rng.integers(0, self.max_episode_length, self.num_envs)
@@ -533,9 +534,11 @@ class LocomotionEnv:
         log["terrain/level"] = self.curriculum.mean_level()
         for kind, level in self.curriculum.mean_level_per_type().items():
             log[f"terrain/level/{kind}"] = level
+        whole = done_ids[self.judged[done_ids]]  # a staggered first episode's clock did not start at 0
+        if whole.size:
+            log["episode/length"] = float(self.episode_length[whole].mean() * self.dt)
+            log["episode/return"] = float(self.episode_return[whole].mean())
         if done_ids.size:
-            log["episode/length"] = float(self.episode_length[done_ids].mean() * self.dt)
-            log["episode/return"] = float(self.episode_return[done_ids].mean())
             for name, mask in reasons.items():
                 log[f"termination/{name}"] = float(mask[done_ids].mean())
         log["commands/speed"] = float(np.linalg.norm(self.commands[:, :2], axis=1).mean())

@@ -395,8 +395,12 @@ def test_a_staggered_restart_spreads_the_episode_clocks_and_leaves_its_first_epi
     env.curriculum.levels[:] = 2
     first_timeout = np.full(16, -1)
     for t in range(2 * T):
-        _, _, term, trunc, _ = env.step(np.zeros((16, 12), np.float32))
+        _, _, term, trunc, info = env.step(np.zeros((16, 12), np.float32))
         assert not term.any()  # standing on a plane or low boxes: every episode times out
+        if t < T:  # only shortened first episodes end: none is logged as an episode
+            assert "episode/length" not in info["log"] and "episode/return" not in info["log"]
+        elif trunc.any():  # a whole second episode
+            assert info["log"]["episode/length"] == pytest.approx(T * env.dt)
         first_timeout[(first_timeout < 0) & trunc] = t
         if t == T - 1:  # every first episode has timed out, each after its own remaining steps, none judged
             assert np.array_equal(first_timeout, T - 1 - clocks)
